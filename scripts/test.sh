@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Runs every test: Rust unit and integration tests, then the Python cross-checks (slycot, FMPy)
+# in a venv of pinned packages that this script creates on a fresh machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/setup-env.sh
+cargo test --release

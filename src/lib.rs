@@ -1,0 +1,13 @@
+//! sdrelay: sampled-data H-infinity loop-back interference cancellation for OFDM signals in
+//! amplify-and-forward full-duplex relays (Sasahara, Nagahara, Hayashi, Yamamoto, ASCC 2015).
+//!
+//! Layout: `plant` (the continuous relay loop and its parameters), `lifting` (fast-sample
+//! fast-hold discretisation), `riccati` and `hinf` (discrete H-infinity synthesis and norm
+//! computation), `design` (gamma iteration with closed-loop verification: the entry point).
+
+pub mod error;
+pub mod linalg;
+pub mod lti;
+pub mod plant;
+
+pub use error::{Error, Result};
