@@ -5,9 +5,14 @@
 //! fast-hold discretisation), `riccati` and `hinf` (discrete H-infinity synthesis and norm
 //! computation), `design` (gamma iteration with closed-loop verification: the entry point).
 
+pub mod cli;
+pub mod design;
 pub mod error;
+pub mod hinf;
+pub mod lifting;
 pub mod linalg;
 pub mod lti;
 pub mod plant;
+pub mod riccati;
 
 pub use error::{Error, Result};

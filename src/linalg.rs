@@ -157,6 +157,13 @@ pub fn solve_lower(l: &M, b: &M) -> M {
     x
 }
 
+/// Solves L' X = B for lower-triangular L.
+pub fn solve_lower_t(l: &M, b: &M) -> M {
+    let mut x = b.clone();
+    l.transpose().solve_upper_triangular_in_place(x.as_mut());
+    x
+}
+
 /// Eigenvalues of a general real square matrix.
 pub fn eigvals(a: &M) -> Result<Vec<c64>> {
     if a.nrows() == 0 {

@@ -105,6 +105,12 @@ impl Ss {
         }
     }
 
+    /// See [`balance`].
+    pub fn balanced(mut self) -> Ss {
+        balance(&mut self.a, &mut self.b, &mut self.c);
+        self
+    }
+
     /// Largest real part of the poles (negative for a stable system; -inf without states).
     pub fn spectral_abscissa(&self) -> Result<f64> {
         Ok(la::eigvals(&self.a)?.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max))
@@ -124,6 +130,42 @@ impl Ss {
 
     pub fn to_data(&self) -> SsData {
         SsData { a: la::to_rows(self.a.as_ref()), b: la::to_rows(self.b.as_ref()), c: la::to_rows(self.c.as_ref()), d: la::to_rows(self.d.as_ref()) }
+    }
+}
+
+/// Diagonal similarity (powers of 2, Osborne's iteration) equalising the off-diagonal row norms
+/// of [A B] and column norms of [A; C]. Canonical forms of stiff filters such as 1/(0.001 s + 1),
+/// and closed loops holding a large loop gain in a few entries, are otherwise badly scaled, and
+/// every Riccati or Hamiltonian eigenvalue problem downstream inherits it. Exact in floating
+/// point (powers of 2), transfer function unchanged.
+pub fn balance(a: &mut M, b: &mut M, c: &mut M) {
+    let n = a.nrows();
+    for _ in 0..32 {
+        let mut changed = false;
+        for i in 0..n {
+            let row: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].powi(2)).sum::<f64>() + (0..b.ncols()).map(|j| b[(i, j)].powi(2)).sum::<f64>();
+            let col: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].powi(2)).sum::<f64>() + (0..c.nrows()).map(|j| c[(j, i)].powi(2)).sum::<f64>();
+            if row == 0.0 || col == 0.0 {
+                continue;
+            }
+            let d = 2f64.powi(((row / col).sqrt().log2() / 2.0).round() as i32);
+            if d != 1.0 {
+                changed = true;
+                for j in 0..n {
+                    a[(i, j)] /= d;
+                    a[(j, i)] *= d;
+                }
+                for j in 0..b.ncols() {
+                    b[(i, j)] /= d;
+                }
+                for j in 0..c.nrows() {
+                    c[(j, i)] *= d;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
     }
 }
 
@@ -173,7 +215,7 @@ impl Tf {
         }
         let mut d = la::zeros(1, 1);
         d[(0, 0)] = d0;
-        Ok(Ss { a, b, c, d })
+        Ok(Ss { a, b, c, d }.balanced())
     }
 }
 
@@ -221,6 +263,11 @@ impl Dss {
     }
     pub fn spectral_radius(&self) -> Result<f64> {
         la::spectral_radius(&self.a)
+    }
+    /// See [`balance`].
+    pub fn balanced(mut self) -> Dss {
+        balance(&mut self.a, &mut self.b, &mut self.c);
+        self
     }
     /// The dual system (A', C', B', D'): same H-infinity norm, same poles.
     pub fn transpose(&self) -> Dss {
@@ -333,6 +380,8 @@ mod tests {
     fn biproper_tf_has_feedthrough() {
         let s = Tf::new(vec![2.0, 1.0], vec![1.0, 4.0]).realize("F").unwrap();
         assert!((s.d[(0, 0)] - 2.0).abs() < 1e-15);
-        assert!((s.c[(0, 0)] - (1.0 - 8.0)).abs() < 1e-14);
+        // (2s + 1)/(s + 4) at s = 0
+        let dc = -s.c[(0, 0)] * s.b[(0, 0)] / s.a[(0, 0)] + s.d[(0, 0)];
+        assert!((dc - 0.25).abs() < 1e-14);
     }
 }

@@ -1,0 +1,33 @@
+//! Command-line front end: `sdrelay <command> [--flag value ...]`.
+
+pub mod args;
+pub mod design;
+
+use crate::error::Result;
+
+const USAGE: &str = "usage: sdrelay <command> [options]
+
+commands:
+  design   design the canceller: --pulse square|rrc [--n 16] [--a2 2000] [--m 0] [--eps 1e-4]
+           [--tol 1e-6] [--fine-n 256] [--json] [--out FILE]
+";
+
+/// Runs one command line (without the program name); returns the process exit code.
+pub fn run(argv: &[String]) -> Result<()> {
+    let Some((cmd, rest)) = argv.split_first() else {
+        eprint!("{USAGE}");
+        return Err(crate::Error::param("command", "missing"));
+    };
+    let args = args::Args::parse(rest)?;
+    match cmd.as_str() {
+        "design" => design::run(&args),
+        "help" | "--help" | "-h" => {
+            print!("{USAGE}");
+            Ok(())
+        }
+        other => {
+            eprint!("{USAGE}");
+            Err(crate::Error::param("command", format!("unknown command `{other}`")))
+        }
+    }
+}

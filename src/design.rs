@@ -1,0 +1,371 @@
+//! The canceller design: FSFH lifting, gamma iteration on the discrete H-infinity problem, and
+//! verification of every accepted gamma on the closed loop.
+//!
+//! The lifted plant has D21 = 0 (W and F strictly proper: the sampler never sees w directly), a
+//! singular problem. It is regularised by a fictitious measurement noise eps * w_n added to y_d
+//! (`DesignOptions::eps`); gamma is flat in eps once eps is small (see the tests).
+//!
+//! A gamma is accepted only when the central controller at that level gives a closed loop that
+//! is stable and whose H-infinity norm, certified by `hinf::norm` (independent of the Riccati
+//! solvers), is at most gamma (1 + tol). Riccati success alone never counts.
+
+use crate::error::{Error, Result};
+use crate::hinf::{central_controller, hinf_norm, FullInfoProblem, NormEvaluator};
+use crate::linalg::{self as la};
+use crate::lifting::{lift, Lifted};
+use crate::lti::{Dss, GenPlant, SsData};
+use crate::plant::{Pulse, RelayParams, RelayParamsData};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct DesignOptions {
+    /// FSFH lifting factor N (fast steps a period)
+    #[serde(rename = "N")]
+    pub n: usize,
+    /// reference delay m in periods: the error is v(t - m h) - u(t)
+    pub m: usize,
+    /// fictitious measurement-noise level regularising D21 = 0
+    pub eps: f64,
+    /// relative tolerance of the gamma iteration
+    pub tol: f64,
+    /// lifting factor of the fine evaluation of the designed loop (0: skip)
+    pub fine_n: usize,
+    /// frequency-grid points of the norm cross-check
+    pub grid_points: usize,
+}
+
+impl Default for DesignOptions {
+    fn default() -> Self {
+        DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 256, grid_points: 64 }
+    }
+}
+
+impl DesignOptions {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.eps.is_finite() && self.eps > 0.0 && self.eps <= 1.0) {
+            return Err(Error::param("eps", format!("must be in (0, 1], got {}", self.eps)));
+        }
+        if !(self.tol.is_finite() && self.tol >= 1e-12 && self.tol <= 0.1) {
+            return Err(Error::param("tol", format!("must be in [1e-12, 0.1], got {}", self.tol)));
+        }
+        if self.fine_n > crate::plant::MAX_LIFTING {
+            return Err(Error::param("fine_n", format!("must be at most {}, got {}", crate::plant::MAX_LIFTING, self.fine_n)));
+        }
+        Ok(())
+    }
+}
+
+/// The canceller as it runs: u = Q e, e = y - G22 u. Q is the Youla parameter (stable) and G22
+/// the model of the loop-back path from u_d to y_d (stable), so every state it runs is stable
+/// even when K itself is unstable.
+#[derive(Clone, Debug)]
+pub struct InternalModel {
+    pub q: Dss,
+    pub g22: Dss,
+}
+
+#[derive(Clone, Debug)]
+pub struct Timing {
+    pub iteration: Duration,
+    pub verification: Duration,
+    pub fine_lifting: Duration,
+}
+
+#[derive(Clone, Debug)]
+pub struct Design {
+    /// smallest verified level: the closed-loop norm is at most gamma (1 + tol)
+    pub gamma: f64,
+    /// largest level found infeasible (gamma_opt lies in (gamma_infeasible, gamma])
+    pub gamma_infeasible: f64,
+    /// certified H-infinity norm of the lifted closed loop (including the eps channel)
+    pub closed_loop_hinf: f64,
+    /// norm of the same controller on a lifting with `fine_n` fast steps, without the eps
+    /// channel: the estimate of the true sampled-data L2-induced norm
+    pub fine_lifting_hinf: Option<f64>,
+    /// spectral radius of the true loop closed by K
+    pub spectral_radius: f64,
+    /// largest relative difference between the true loop's frequency response and T_zw(Q):
+    /// zero in exact arithmetic, it measures the digits the alpha-sized cancellation costs
+    pub realization_deviation: f64,
+    pub controller: Dss,
+    pub internal_model: InternalModel,
+    pub params: RelayParams,
+    pub options: DesignOptions,
+    pub pulse: Option<Pulse>,
+    pub iterations: usize,
+    pub timing: Timing,
+}
+
+/// The H-infinity problem: the lifted plant with the eps noise channel appended to w.
+pub fn regularized(p: &GenPlant, eps: f64) -> GenPlant {
+    let ny = p.n_y();
+    let nw = p.n_w();
+    let mut out = p.clone();
+    out.b1 = la::hcat(&[&p.b1, &la::zeros(p.order(), ny)]);
+    out.d11 = la::hcat(&[&p.d11, &la::zeros(p.n_z(), ny)]);
+    out.d21 = la::hcat(&[&p.d21, &la::scale(eps, &la::eye(ny))]);
+    debug_assert_eq!(out.n_w(), nw + ny);
+    out
+}
+
+/// The map e -> u of `inner` in a loop through `g22` with the given sign:
+/// u = inner (e + sign * G22 u). sign = +1 gives Q = (I - K G22)^{-1} K from K, sign = -1 gives
+/// K = Q (I + G22 Q)^{-1} from Q.
+fn feedback_through(g22: &Dss, inner: &Dss, sign: f64) -> Result<Dss> {
+    let (nu, ny) = (g22.inputs(), g22.outputs());
+    let loop_plant = GenPlant {
+        a: g22.a.clone(),
+        b1: la::zeros(g22.order(), ny),
+        b2: g22.b.clone(),
+        c1: la::zeros(nu, g22.order()),
+        c2: la::scale(sign, &g22.c),
+        d11: la::zeros(nu, ny),
+        d12: la::eye(nu),
+        d21: la::eye(ny),
+        d22: la::scale(sign, &g22.d),
+    };
+    loop_plant.close_loop(inner)
+}
+
+/// The loop-back path u_d -> y_d of a lifted plant, restricted to the states it reaches and
+/// that reach y: the analog F, delayed-P states and the u_d delay line (W, the undelayed P and
+/// the w delay line are either unreachable from u or unobservable in y, so dropping them is exact).
+pub fn loop_back_model(l: &Lifted) -> Dss {
+    let p = &l.plant;
+    let lay = l.layout;
+    let mut keep: Vec<usize> = (lay.f.0..lay.f.0 + lay.f.1).chain(lay.pd.0..lay.pd.0 + lay.pd.1).collect();
+    keep.extend(l.analog_order..l.analog_order + 2 * l.u_delay_len);
+    let k = keep.len();
+    let a = la::M::from_fn(k, k, |i, j| p.a[(keep[i], keep[j])]);
+    let b = la::M::from_fn(k, p.n_u(), |i, j| p.b2[(keep[i], j)]);
+    let c = la::M::from_fn(p.n_y(), k, |i, j| p.c2[(i, keep[j])]);
+    Dss { a, b, c, d: p.d22.clone() }
+}
+
+struct Candidate {
+    controller: Dss,
+    youla: Dss,
+    /// the loop closed by Q on the plant without loop-back: T_zw = G11 + G12 Q G21
+    youla_loop: Dss,
+    /// the true relay loop closed by K
+    true_loop: Dss,
+}
+
+/// The synthesis problem and the loops it must be verified on.
+struct Problem {
+    /// Youla problem: the regularised lifted plant with the loop-back removed (alpha = 0)
+    youla_plant: GenPlant,
+    fi: FullInfoProblem,
+    /// the regularised lifted plant with the true loop-back
+    true_plant: GenPlant,
+    g22: Dss,
+}
+
+impl Problem {
+    /// Synthesises Q at `gamma` and forms K = Q (I + G22 Q)^{-1}. Accepted only when the true
+    /// loop closed by K is stable and T_zw = G11 + G12 Q G21 (the same transfer function, exactly,
+    /// since G11, G12, G21 do not depend on the loop-back) has a certified norm <= gamma (1 + tol).
+    /// The norm is certified on the Youla realisation: the true loop's realisation carries the
+    /// cancellation of alpha-sized terms and loses digits in proportion to alpha.
+    fn verified_candidate(&self, gamma: f64, tol: f64) -> Result<Option<Candidate>> {
+        let Some(q) = central_controller(&self.youla_plant, &self.fi, gamma)? else { return Ok(None) };
+        let Ok(youla_loop) = self.youla_plant.close_loop(&q) else { return Ok(None) };
+        let Ok(k) = feedback_through(&self.g22, &q, -1.0) else { return Ok(None) };
+        let Ok(true_loop) = self.true_plant.close_loop(&k) else { return Ok(None) };
+        for cl in [&youla_loop, &true_loop] {
+            match cl.spectral_radius() {
+                Ok(rho) if rho < 1.0 => {}
+                _ => return Ok(None),
+            }
+        }
+        let ok = NormEvaluator::new(&youla_loop).and_then(|ev| ev.below(gamma * (1.0 + tol))).unwrap_or(false);
+        Ok(ok.then_some(Candidate { controller: k, youla: q, youla_loop, true_loop }))
+    }
+}
+
+/// Largest relative difference between the singular values of two systems over `points`
+/// frequencies in [0, pi].
+fn response_deviation(a: &Dss, b: &Dss, points: usize) -> Result<f64> {
+    let mut worst: f64 = 0.0;
+    for k in 0..points {
+        let theta = std::f64::consts::PI * k as f64 / (points - 1) as f64;
+        let diff = &a.freq_response(theta)? - &b.freq_response(theta)?;
+        let reference = la::sigma_max_c(&b.freq_response(theta)?)?.max(1e-300);
+        worst = worst.max(la::sigma_max_c(&diff)? / reference);
+    }
+    Ok(worst)
+}
+
+/// Designs the canceller for `params` (see the module documentation).
+pub fn design(params: &RelayParams, opts: &DesignOptions) -> Result<Design> {
+    design_with_pulse(params, opts, None)
+}
+
+pub fn design_preset(pulse: Pulse, a2: f64, opts: &DesignOptions) -> Result<Design> {
+    let mut p = RelayParams::preset(pulse);
+    p.a2 = a2;
+    design_with_pulse(&p, opts, Some(pulse))
+}
+
+fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<Pulse>) -> Result<Design> {
+    opts.validate()?;
+    let t0 = Instant::now();
+    let lifted = lift(params, opts.n, opts.m)?;
+    let youla_lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, opts.m)?;
+    let youla_plant = regularized(&youla_lifted.plant, opts.eps);
+    let fi = FullInfoProblem::new(&youla_plant.a, &youla_plant.b1, &youla_plant.b2, &youla_plant.c1, &youla_plant.d11, &youla_plant.d12)?;
+    let problem = Problem { fi, true_plant: regularized(&lifted.plant, opts.eps), g22: loop_back_model(&lifted), youla_plant };
+    // K = 0 is admissible (the open loop is stable), so ||G11|| bounds gamma_opt from above
+    let p0 = &problem.youla_plant;
+    let open = Dss { a: p0.a.clone(), b: p0.b1.clone(), c: p0.c1.clone(), d: p0.d11.clone() };
+    let g11 = hinf_norm(&open, 0)?.upper;
+    let mut lo = problem.fi.gamma_floor();
+    let mut hi = (g11 * (1.0 + 1e-3)).max(lo * (1.0 + 1e-3)).max(1e-300);
+    let mut iterations = 0;
+    let mut best = None;
+    for _ in 0..20 {
+        iterations += 1;
+        if let Some(c) = problem.verified_candidate(hi, opts.tol)? {
+            best = Some(c);
+            break;
+        }
+        lo = lo.max(hi);
+        hi *= 2.0;
+    }
+    let Some(mut best) = best else {
+        return Err(Error::Infeasible(format!("no verified controller found up to gamma = {hi:.3e}")));
+    };
+    while hi > lo * (1.0 + opts.tol) {
+        iterations += 1;
+        let mid = if lo > 0.0 { (lo * hi).sqrt() } else { 0.5 * hi };
+        match problem.verified_candidate(mid, opts.tol)? {
+            Some(c) => {
+                hi = mid;
+                best = c;
+            }
+            None => lo = mid,
+        }
+    }
+    let t_iter = t0.elapsed();
+    let t1 = Instant::now();
+    let cl_norm = hinf_norm(&best.youla_loop, opts.grid_points)?;
+    if !(cl_norm.upper <= hi * (1.0 + opts.tol)) {
+        return Err(Error::numerical(format!(
+            "verification failed: closed-loop norm {:.9} exceeds gamma {hi:.9} (1 + tol)",
+            cl_norm.upper
+        )));
+    }
+    let spectral_radius = best.true_loop.spectral_radius()?;
+    let realization_deviation = response_deviation(&best.true_loop, &best.youla_loop, 9)?;
+    let t_verify = t1.elapsed();
+    let t2 = Instant::now();
+    let fine = if opts.fine_n > 0 { Some(lifted_norm(params, &best.youla, opts.fine_n, opts.m)?) } else { None };
+    Ok(Design {
+        gamma: hi,
+        gamma_infeasible: lo,
+        closed_loop_hinf: cl_norm.upper,
+        fine_lifting_hinf: fine,
+        spectral_radius,
+        realization_deviation,
+        controller: best.controller,
+        internal_model: InternalModel { q: best.youla, g22: problem.g22 },
+        params: params.clone(),
+        options: opts.clone(),
+        pulse,
+        iterations,
+        timing: Timing { iteration: t_iter, verification: t_verify, fine_lifting: t2.elapsed() },
+    })
+}
+
+/// H-infinity norm of T_zw = G11 + G12 Q G21 on an `n`-step lifting (no eps channel): the FSFH
+/// estimate of the sampled-data L2-induced norm of the loop with Youla parameter `q`,
+/// converging as n grows (independent of the loop-back, which K cancels exactly).
+pub fn lifted_norm(params: &RelayParams, q: &Dss, n: usize, m: usize) -> Result<f64> {
+    let plant = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, m)?.plant;
+    let cl = plant.close_loop(q)?;
+    Ok(hinf_norm(&cl, 0)?.upper)
+}
+
+/// The design as written to JSON (and read back by the simulation and the FMUs).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DesignRecord {
+    pub gamma: f64,
+    pub gamma_infeasible: f64,
+    pub closed_loop_hinf: f64,
+    pub fine_lifting_hinf: Option<f64>,
+    pub spectral_radius: f64,
+    pub realization_deviation: f64,
+    pub order: usize,
+    pub controller: SsData,
+    pub internal_model: InternalModelRecord,
+    pub parameters: ParametersRecord,
+    pub iterations: usize,
+    pub time_ms: TimingRecord,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct InternalModelRecord {
+    pub q: SsData,
+    pub g22: SsData,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ParametersRecord {
+    pub pulse: Option<Pulse>,
+    #[serde(flatten)]
+    pub relay: RelayParamsData,
+    #[serde(flatten)]
+    pub options: DesignOptions,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TimingRecord {
+    pub iteration: f64,
+    pub verification: f64,
+    pub fine_lifting: f64,
+    pub total: f64,
+}
+
+impl Design {
+    pub fn record(&self) -> DesignRecord {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        let t = &self.timing;
+        DesignRecord {
+            gamma: self.gamma,
+            gamma_infeasible: self.gamma_infeasible,
+            closed_loop_hinf: self.closed_loop_hinf,
+            fine_lifting_hinf: self.fine_lifting_hinf,
+            spectral_radius: self.spectral_radius,
+            realization_deviation: self.realization_deviation,
+            order: self.controller.order(),
+            controller: self.controller.to_data(),
+            internal_model: InternalModelRecord { q: self.internal_model.q.to_data(), g22: self.internal_model.g22.to_data() },
+            parameters: ParametersRecord { pulse: self.pulse, relay: self.params.to_data(), options: self.options.clone() },
+            iterations: self.iterations,
+            time_ms: TimingRecord {
+                iteration: ms(t.iteration),
+                verification: ms(t.verification),
+                fine_lifting: ms(t.fine_lifting),
+                total: ms(t.iteration + t.verification + t.fine_lifting),
+            },
+        }
+    }
+}
+
+impl DesignRecord {
+    pub fn load(path: &std::path::Path) -> Result<DesignRecord> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| Error::Io(format!("{}: not a design file: {e}", path.display())))
+    }
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Io(e.to_string()))?;
+        std::fs::write(path, text).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
+    }
+    pub fn controller(&self) -> Result<Dss> {
+        self.controller.to_dss("controller")
+    }
+    pub fn params(&self) -> Result<RelayParams> {
+        RelayParams::from_data(&self.parameters.relay)
+    }
+}

@@ -1,0 +1,158 @@
+//! Fast-sample fast-hold (FSFH) lifting of the relay loop (Chen & Francis 1995, ch. 7).
+//!
+//! Each sampling period h is cut into N fast steps tau = h/N. The exogenous w is held over each
+//! fast step and the error z is sampled at the start of each fast step; the N fast values of a
+//! period are stacked into one vector. The control u_d is held over the whole period and y is
+//! sampled at n h. Because every input of the continuous loop is then constant on each fast
+//! step, the lifted plant is exact for these signals; in particular a loop-back delay
+//! L = q tau is exact, realised by a delay line of past u_d and a delayed copy of P.
+//!
+//! Lifted state: X = [x (analog loop at n h); u_d[n-1], ..., u_d[n-d]; w[n-1], ..., w[n-m]]
+//! where d = ceil(q/N) and the w delay line exists only for a reference delay m > 0.
+//!
+//! The lifted matrices are produced by propagating, over the N fast steps, the linear map from
+//! (X, w_lift, u_d) to the analog state: cost O(N n^2 (n + N)), no dense 2N x 2N inversions.
+
+use crate::error::{Error, Result};
+use crate::linalg::{self as la, M};
+use crate::lti::GenPlant;
+use crate::plant::{ContinuousLoop, RelayParams, StateLayout, MAX_REFERENCE_DELAY};
+
+/// The lifted generalized plant plus the bookkeeping needed to interpret it.
+#[derive(Clone, Debug)]
+pub struct Lifted {
+    /// w: 2N held fast samples, u: u_d (2); z: 2N fast samples, y: y_d (2). D21 = 0.
+    pub plant: GenPlant,
+    pub n: usize,
+    pub m: usize,
+    /// loop-back delay in fast steps
+    pub q: usize,
+    /// number of past u_d kept in the delay line
+    pub u_delay_len: usize,
+    /// analog state dimension (first block of the lifted state)
+    pub analog_order: usize,
+    /// where each analog filter's states sit in the first block
+    pub layout: StateLayout,
+}
+
+/// Lifts the relay loop with `n` fast steps a period and reference delay `m` periods.
+pub fn lift(p: &RelayParams, n: usize, m: usize) -> Result<Lifted> {
+    p.validate(n)?;
+    if m > MAX_REFERENCE_DELAY {
+        return Err(Error::param("m", format!("reference delay must be in 0..={MAX_REFERENCE_DELAY} periods, got {m}")));
+    }
+    let cl = ContinuousLoop::new(p, m);
+    let nx = cl.layout.n;
+    let tau = p.h / n as f64;
+    let (ad, bd) = la::c2d_zoh(&cl.a, &cl.b_all(), tau)?;
+    let (bw, bu, bud, bwd) = (la::block(&bd, 0, 0, nx, 2), la::block(&bd, 0, 2, nx, 2), la::block(&bd, 0, 4, nx, 2), la::block(&bd, 0, 6, nx, 2));
+    let q = p.delay_steps(n)?;
+    let (qa, qb) = (q / n, q % n);
+    let du = if qb > 0 { qa + 1 } else { qa };
+    let n_state = nx + 2 * du + 2 * n * m;
+    let ncol = n_state + 2 * n + 2;
+    // column indices in zeta = [X | w_lift | u_d]
+    let col_u = n_state + 2 * n;
+    let col_w = |k: usize| n_state + 2 * k;
+    let col_past_u = |j: usize| nx + 2 * (j - 1); // u_d[n - j], j >= 1
+    let col_past_w = |j: usize, k: usize| nx + 2 * du + 2 * n * (j - 1) + 2 * k; // fast sample k of w[n - j]
+    // the held signal seen through the delay during fast step k is u_d[n - j]
+    let col_delayed_u = |k: usize| {
+        let j = if k >= qb { qa } else { qa + 1 };
+        if j == 0 {
+            col_u
+        } else {
+            col_past_u(j)
+        }
+    };
+    let add_cols = |dst: &mut M, col: usize, src: &M| add_block(dst, 0, col, src);
+
+    let mut phi = la::zeros(nx, ncol);
+    la::put(&mut phi, 0, 0, &la::eye(nx));
+    let mut c1 = la::zeros(2 * n, ncol);
+    let mut c2 = la::zeros(2, ncol);
+    for k in 0..n {
+        let mut zk = &cl.cz * &phi;
+        add_cols(&mut zk, col_u, &cl.dzu);
+        la::put(&mut c1, 2 * k, 0, &zk);
+        if k == 0 {
+            c2 = &cl.cy * &phi;
+            add_cols(&mut c2, col_delayed_u(0), &cl.dyud);
+        }
+        let mut next = &ad * &phi;
+        add_cols(&mut next, col_w(k), &bw);
+        add_cols(&mut next, col_u, &bu);
+        add_cols(&mut next, col_delayed_u(k), &bud);
+        if m > 0 {
+            add_cols(&mut next, col_past_w(m, k), &bwd);
+        }
+        phi = next;
+    }
+    // state update: analog part from phi, then shift both delay lines
+    let mut next_state = la::zeros(n_state, ncol);
+    la::put(&mut next_state, 0, 0, &phi);
+    let i2 = la::eye(2);
+    for j in 1..=du {
+        let src = if j == 1 { col_u } else { col_past_u(j - 1) };
+        add_block(&mut next_state, col_past_u(j), src, &i2);
+    }
+    let i2n = la::eye(2 * n);
+    for j in 1..=m {
+        let src = if j == 1 { col_w(0) } else { col_past_w(j - 1, 0) };
+        add_block(&mut next_state, col_past_w(j, 0), src, &i2n);
+    }
+    let split = |mm: &M| (la::block(mm, 0, 0, mm.nrows(), n_state), la::block(mm, 0, n_state, mm.nrows(), 2 * n), la::block(mm, 0, col_u, mm.nrows(), 2));
+    let (a, b1, b2) = split(&next_state);
+    let (c1x, d11, d12) = split(&c1);
+    let (c2x, d21, d22) = split(&c2);
+    Ok(Lifted {
+        plant: GenPlant { a, b1, b2, c1: c1x, c2: c2x, d11, d12, d21, d22 },
+        n,
+        m,
+        q,
+        u_delay_len: du,
+        analog_order: nx,
+        layout: cl.layout,
+    })
+}
+
+/// dst[row.., col..] += src.
+fn add_block(dst: &mut M, row: usize, col: usize, src: &M) {
+    for i in 0..src.nrows() {
+        for j in 0..src.ncols() {
+            dst[(row + i, col + j)] += src[(i, j)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Pulse;
+
+    #[test]
+    fn d11_is_strictly_block_lower_triangular() {
+        let l = lift(&RelayParams::preset(Pulse::Square), 8, 0).unwrap();
+        let d = &l.plant.d11;
+        for i in 0..8 {
+            for j in i..8 {
+                assert_eq!(la::norm_max(&la::block(d, 2 * i, 2 * j, 2, 2)), 0.0, "block ({i},{j})");
+            }
+        }
+        assert!(la::norm_max(&la::block(d, 2, 0, 2, 2)) > 0.0);
+    }
+
+    #[test]
+    fn state_dimensions_follow_the_delay() {
+        let p = RelayParams::preset(Pulse::Square);
+        let l = lift(&p, 16, 0).unwrap();
+        // W 2 + P 2 + delayed P 2 + one past u_d (2)
+        assert_eq!((l.plant.order(), l.q, l.u_delay_len), (8, 16, 1));
+        let mut p2 = p.clone();
+        p2.l = 1.5;
+        let l2 = lift(&p2, 16, 0).unwrap();
+        assert_eq!((l2.q, l2.u_delay_len, l2.plant.order()), (24, 2, 10));
+        let l3 = lift(&p, 4, 1).unwrap();
+        assert_eq!(l3.plant.order(), 8 + 2 + 8);
+    }
+}
