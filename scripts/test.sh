@@ -4,4 +4,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup-env.sh
+cargo build --release
 cargo test --release
+"$VENV/bin/python" -m pytest -q tests/python

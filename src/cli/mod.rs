@@ -2,6 +2,7 @@
 
 pub mod args;
 pub mod design;
+pub mod plant;
 
 use crate::error::Result;
 
@@ -10,6 +11,7 @@ const USAGE: &str = "usage: sdrelay <command> [options]
 commands:
   design   design the canceller: --pulse square|rrc [--n 16] [--a2 2000] [--m 0] [--eps 1e-4]
            [--tol 1e-6] [--fine-n 256] [--json] [--out FILE]
+  plant    print the lifted, regularised generalized plant as JSON (same options as design)
 ";
 
 /// Runs one command line (without the program name); returns the process exit code.
@@ -21,6 +23,7 @@ pub fn run(argv: &[String]) -> Result<()> {
     let args = args::Args::parse(rest)?;
     match cmd.as_str() {
         "design" => design::run(&args),
+        "plant" => plant::run(&args),
         "help" | "--help" | "-h" => {
             print!("{USAGE}");
             Ok(())
