@@ -11,3 +11,7 @@ pub mod lti;
 pub mod plant;
 
 pub use error::{Error, Result};
+
+/// FMI 3.0 FMUs (C ABI of the cdylib, models, packaging): sources in fmu-src/.
+#[path = "../fmu-src/lib.rs"]
+pub mod fmu;

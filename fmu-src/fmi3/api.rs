@@ -1,0 +1,1107 @@
+//! The C ABI: every function declared in the standard's `fmi3Functions.h`, exported unprefixed.
+//! Each entry point checks the instance pointer, catches panics (a panic becomes fmi3Fatal and a
+//! log message, never an unwind into the importer), checks the call against the state table and
+//! its arguments, and logs the reason of every non-OK status through the logger callback.
+
+#![allow(non_snake_case, clippy::missing_safety_doc, clippy::too_many_arguments)]
+
+use super::instance::{err, CallResult, Fail, Instance, LogCallback, Logger, Snapshot, Status, ERROR, FATAL, INSTANCE_MAGIC, OK, STATE_MAGIC};
+use super::spec::{Causality, Ty};
+use super::table::{self, Iface, Mode, Rule};
+use std::ffi::{c_char, c_void, CStr};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::OnceLock;
+
+pub type Instance_ = *mut c_void;
+pub type FmuState = *mut c_void;
+pub type ValueReference = u32;
+
+macro_rules! rule {
+    ($n:literal) => {{
+        static R: OnceLock<&'static Rule> = OnceLock::new();
+        *R.get_or_init(|| table::rule($n))
+    }};
+}
+
+/// The instance behind a handle, or None for NULL or a pointer that is not a live instance of
+/// this library (checked by a magic number).
+unsafe fn instance<'a>(p: Instance_) -> Option<&'a mut Instance> {
+    if p.is_null() || (p as usize) % std::mem::align_of::<Instance>() != 0 {
+        return None;
+    }
+    let i = &mut *(p as *mut Instance);
+    if i.magic != INSTANCE_MAGIC {
+        return None;
+    }
+    Some(i)
+}
+
+fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = e.downcast_ref::<&str>() {
+        s.to_string()
+    } else if let Some(s) = e.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "unknown panic".into()
+    }
+}
+
+/// The common shape of every entry point with an instance.
+unsafe fn call(p: Instance_, rule: &'static Rule, f: impl FnOnce(&mut Instance) -> CallResult<Status>) -> Status {
+    let Some(inst) = instance(p) else {
+        return ERROR;
+    };
+    let r = catch_unwind(AssertUnwindSafe(|| -> CallResult<Status> {
+        if let Err(fail) = inst.check(rule) {
+            // an illegal call leaves the state untouched: report it and return
+            inst.log(fail.status, "logStatusError", &fail.msg);
+            return Ok(fail.status);
+        }
+        f(inst)
+    }));
+    match r {
+        Ok(Ok(s)) => s,
+        Ok(Err(Fail { status, msg })) => {
+            let cat = if status >= FATAL { "logStatusFatal" } else { "logStatusError" };
+            inst.log(status, cat, &msg);
+            if status >= FATAL {
+                inst.mode = Mode::Fatal;
+            } else if status >= ERROR && inst.mode != Mode::Fatal {
+                // FMI 3.0, 2.3.1: an fmi3Error moves the instance to Terminated
+                inst.mode = Mode::Terminated;
+            }
+            status
+        }
+        Err(e) => {
+            inst.mode = Mode::Fatal;
+            let msg = format!("{}: internal error (panic: {}); the instance is unusable", rule.name, panic_message(&*e));
+            inst.log(FATAL, "logStatusFatal", &msg);
+            FATAL
+        }
+    }
+}
+
+unsafe fn slice<'a, T>(p: *const T, n: usize, what: &str) -> CallResult<&'a [T]> {
+    if n == 0 {
+        return Ok(&[]);
+    }
+    if p.is_null() {
+        return err(format!("argument {what} is NULL but its length is {n}"));
+    }
+    Ok(std::slice::from_raw_parts(p, n))
+}
+
+unsafe fn slice_mut<'a, T>(p: *mut T, n: usize, what: &str) -> CallResult<&'a mut [T]> {
+    if n == 0 {
+        return Ok(&mut []);
+    }
+    if p.is_null() {
+        return err(format!("argument {what} is NULL but its length is {n}"));
+    }
+    Ok(std::slice::from_raw_parts_mut(p, n))
+}
+
+unsafe fn out<'a, T>(p: *mut T, what: &str) -> CallResult<&'a mut T> {
+    if p.is_null() {
+        return err(format!("argument {what} must not be NULL"));
+    }
+    Ok(&mut *p)
+}
+
+unsafe fn cstr(p: *const c_char) -> Option<String> {
+    if p.is_null() {
+        None
+    } else {
+        Some(CStr::from_ptr(p).to_string_lossy().into_owned())
+    }
+}
+
+fn time_tol(t: f64) -> f64 {
+    1e-9 * (1.0 + t.abs())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Inquire version numbers and set debug logging
+
+static VERSION: &CStr = c"3.0";
+
+#[no_mangle]
+pub extern "C" fn fmi3GetVersion() -> *const c_char {
+    VERSION.as_ptr()
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetDebugLogging(instance: Instance_, loggingOn: u8, nCategories: usize, categories: *const *const c_char) -> Status {
+    call(instance, rule!("fmi3SetDebugLogging"), |inst| {
+        let on = loggingOn != 0;
+        let cats = slice(categories, nCategories, "categories")?;
+        if cats.is_empty() {
+            inst.log.enabled.iter_mut().for_each(|e| *e = on);
+            return Ok(OK);
+        }
+        let mut idx = vec![];
+        for &c in cats {
+            let Some(name) = cstr(c) else {
+                return err("fmi3SetDebugLogging: a category is NULL");
+            };
+            match inst.spec.category_index(&name) {
+                Some(i) => idx.push(i),
+                None => {
+                    let known: Vec<&str> = inst.spec.log_categories.iter().map(|c| c.0).collect();
+                    return err(format!("fmi3SetDebugLogging: unknown log category `{name}`; the categories are {known:?}"));
+                }
+            }
+        }
+        for i in idx {
+            inst.log.enabled[i] = on;
+        }
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Creation and destruction of FMU instances
+
+unsafe fn instantiate(
+    iface: Iface,
+    instanceName: *const c_char,
+    instantiationToken: *const c_char,
+    loggingOn: u8,
+    env: *mut c_void,
+    logMessage: LogCallback,
+    extra: impl FnOnce(&'static super::spec::ModelSpec) -> Result<bool, String>,
+) -> Instance_ {
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        let name = cstr(instanceName).unwrap_or_default();
+        let fail = |msg: String| -> Instance_ {
+            let l = Logger { callback: logMessage, env, enabled: vec![] };
+            l.emit(if name.is_empty() { "?" } else { &name }, ERROR, "logStatusError", &msg);
+            std::ptr::null_mut()
+        };
+        if instanceName.is_null() || name.trim().is_empty() {
+            return fail("fmi3Instantiate: instanceName must be a non-empty string".into());
+        }
+        let Some(token) = cstr(instantiationToken) else {
+            return fail("fmi3Instantiate: instantiationToken must not be NULL".into());
+        };
+        let Some((spec, factory)) = crate::fmu::models::lookup(&token) else {
+            return fail(format!(
+                "fmi3Instantiate: unknown instantiationToken `{token}`: the modelDescription.xml does not belong to this binary (known: {:?})",
+                crate::fmu::models::known_tokens()
+            ));
+        };
+        let ok_iface = match iface {
+            Iface::ModelExchange => spec.model_exchange,
+            Iface::CoSimulation => spec.co_simulation,
+        };
+        if !ok_iface {
+            return fail(format!("fmi3Instantiate: {} does not provide {:?}", spec.model_identifier, iface));
+        }
+        let event_mode_used = match extra(spec) {
+            Ok(b) => b,
+            Err(m) => return fail(format!("fmi3InstantiateCoSimulation: {m}")),
+        };
+        let mut inst = Box::new(Instance::new(name, spec, iface, factory, loggingOn != 0, logMessage, env));
+        inst.event_mode_used = event_mode_used;
+        inst.log(OK, "logEvents", &format!("instantiated {} ({:?})", spec.model_identifier, iface));
+        Box::into_raw(inst) as Instance_
+    }));
+    r.unwrap_or(std::ptr::null_mut())
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3InstantiateModelExchange(
+    instanceName: *const c_char,
+    instantiationToken: *const c_char,
+    _resourcePath: *const c_char,
+    _visible: u8,
+    loggingOn: u8,
+    instanceEnvironment: *mut c_void,
+    logMessage: LogCallback,
+) -> Instance_ {
+    instantiate(Iface::ModelExchange, instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, |_| Ok(false))
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
+    instanceName: *const c_char,
+    instantiationToken: *const c_char,
+    _resourcePath: *const c_char,
+    _visible: u8,
+    loggingOn: u8,
+    eventModeUsed: u8,
+    _earlyReturnAllowed: u8,
+    _requiredIntermediateVariables: *const ValueReference,
+    nRequiredIntermediateVariables: usize,
+    instanceEnvironment: *mut c_void,
+    logMessage: LogCallback,
+    _intermediateUpdate: *mut c_void,
+) -> Instance_ {
+    instantiate(Iface::CoSimulation, instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, |spec| {
+        let has_clocks = spec.variables.iter().any(|v| v.ty == Ty::Clock);
+        if eventModeUsed != 0 && !spec.has_event_mode {
+            return Err(format!("eventModeUsed = true but {} has hasEventMode = false", spec.model_identifier));
+        }
+        if eventModeUsed == 0 && has_clocks {
+            return Err(format!("{} has clocks: eventModeUsed = true is required", spec.model_identifier));
+        }
+        if nRequiredIntermediateVariables != 0 {
+            return Err("no variable supports intermediate update (nRequiredIntermediateVariables must be 0)".into());
+        }
+        Ok(eventModeUsed != 0)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3InstantiateScheduledExecution(
+    instanceName: *const c_char,
+    _instantiationToken: *const c_char,
+    _resourcePath: *const c_char,
+    _visible: u8,
+    _loggingOn: u8,
+    instanceEnvironment: *mut c_void,
+    logMessage: LogCallback,
+    _clockUpdate: *mut c_void,
+    _lockPreemption: *mut c_void,
+    _unlockPreemption: *mut c_void,
+) -> Instance_ {
+    let _ = catch_unwind(|| {
+        let name = cstr(instanceName).unwrap_or_else(|| "?".into());
+        Logger { callback: logMessage, env: instanceEnvironment, enabled: vec![] }.emit(
+            &name,
+            ERROR,
+            "logStatusError",
+            "fmi3InstantiateScheduledExecution: these FMUs provide Model Exchange and Co-Simulation only",
+        );
+    });
+    std::ptr::null_mut()
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3FreeInstance(instance: Instance_) {
+    if let Some(inst) = self::instance(instance) {
+        let _ = catch_unwind(AssertUnwindSafe(|| {
+            inst.magic = 0;
+            drop(Box::from_raw(inst as *mut Instance));
+        }));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Enter and exit initialization mode, terminate and reset
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EnterInitializationMode(instance: Instance_, _toleranceDefined: u8, _tolerance: f64, startTime: f64, stopTimeDefined: u8, stopTime: f64) -> Status {
+    call(instance, rule!("fmi3EnterInitializationMode"), |inst| {
+        if !startTime.is_finite() {
+            return err(format!("fmi3EnterInitializationMode: startTime = {startTime} must be finite"));
+        }
+        if stopTimeDefined != 0 && !(stopTime >= startTime) {
+            return err(format!("fmi3EnterInitializationMode: stopTime = {stopTime} must be >= startTime = {startTime}"));
+        }
+        inst.start_time = startTime;
+        inst.time = startTime;
+        inst.stop_time = if stopTimeDefined != 0 { Some(stopTime) } else { None };
+        inst.mode = Mode::Initialization;
+        inst.prepared = false;
+        inst.dirty = true;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3ExitInitializationMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3ExitInitializationMode"), |inst| {
+        if !inst.prepared {
+            inst.prepare()?;
+        }
+        inst.refresh()?;
+        inst.mode = match inst.iface {
+            Iface::ModelExchange => Mode::Event,
+            Iface::CoSimulation if inst.event_mode_used => Mode::Event,
+            Iface::CoSimulation => Mode::Step,
+        };
+        inst.log(OK, "logEvents", &format!("initialised at t = {}; now in {}", inst.time, inst.mode));
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EnterEventMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3EnterEventMode"), |inst| {
+        if inst.iface == Iface::CoSimulation && !inst.event_mode_used {
+            return err("fmi3EnterEventMode: the instance was created with eventModeUsed = false");
+        }
+        inst.mode = Mode::Event;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3Terminate(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3Terminate"), |inst| {
+        inst.refresh()?;
+        inst.mode = Mode::Terminated;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3Reset(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3Reset"), |inst| {
+        inst.reset();
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Getting and setting variable values
+
+macro_rules! getter {
+    ($fname:ident, $lit:literal, $ty:ident, $cty:ty, $conv:expr) => {
+        #[no_mangle]
+        pub unsafe extern "C" fn $fname(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *mut $cty, nValues: usize) -> Status {
+            call(instance, rule!($lit), |inst| {
+                let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+                let vals = slice_mut(values, nValues, "values")?;
+                let conv: fn(f64) -> $cty = $conv;
+                inst.get_values(Ty::$ty, $lit, vrs, nValues, |k, x| vals[k] = conv(x))?;
+                Ok(OK)
+            })
+        }
+    };
+}
+
+macro_rules! setter {
+    ($fname:ident, $lit:literal, $ty:ident, $cty:ty, $conv:expr) => {
+        #[no_mangle]
+        pub unsafe extern "C" fn $fname(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *const $cty, nValues: usize) -> Status {
+            call(instance, rule!($lit), |inst| {
+                let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+                let vals = slice(values, nValues, "values")?;
+                let conv: fn($cty) -> f64 = $conv;
+                inst.set_values(Ty::$ty, $lit, vrs, nValues, |k| conv(vals[k]))?;
+                Ok(OK)
+            })
+        }
+    };
+}
+
+getter!(fmi3GetFloat32, "fmi3GetFloat32", Float32, f32, |x| x as f32);
+getter!(fmi3GetFloat64, "fmi3GetFloat64", Float64, f64, |x| x);
+getter!(fmi3GetInt8, "fmi3GetInt8", Int8, i8, |x| x as i8);
+getter!(fmi3GetUInt8, "fmi3GetUInt8", UInt8, u8, |x| x as u8);
+getter!(fmi3GetInt16, "fmi3GetInt16", Int16, i16, |x| x as i16);
+getter!(fmi3GetUInt16, "fmi3GetUInt16", UInt16, u16, |x| x as u16);
+getter!(fmi3GetInt32, "fmi3GetInt32", Int32, i32, |x| x as i32);
+getter!(fmi3GetUInt32, "fmi3GetUInt32", UInt32, u32, |x| x as u32);
+getter!(fmi3GetInt64, "fmi3GetInt64", Int64, i64, |x| x as i64);
+getter!(fmi3GetUInt64, "fmi3GetUInt64", UInt64, u64, |x| x as u64);
+getter!(fmi3GetBoolean, "fmi3GetBoolean", Boolean, u8, |x| (x != 0.0) as u8);
+setter!(fmi3SetFloat32, "fmi3SetFloat32", Float32, f32, |x| x as f64);
+setter!(fmi3SetFloat64, "fmi3SetFloat64", Float64, f64, |x| x);
+setter!(fmi3SetInt8, "fmi3SetInt8", Int8, i8, |x| x as f64);
+setter!(fmi3SetUInt8, "fmi3SetUInt8", UInt8, u8, |x| x as f64);
+setter!(fmi3SetInt16, "fmi3SetInt16", Int16, i16, |x| x as f64);
+setter!(fmi3SetUInt16, "fmi3SetUInt16", UInt16, u16, |x| x as f64);
+setter!(fmi3SetInt32, "fmi3SetInt32", Int32, i32, |x| x as f64);
+setter!(fmi3SetUInt32, "fmi3SetUInt32", UInt32, u32, |x| x as f64);
+setter!(fmi3SetInt64, "fmi3SetInt64", Int64, i64, |x| x as f64);
+setter!(fmi3SetUInt64, "fmi3SetUInt64", UInt64, u64, |x| x as f64);
+setter!(fmi3SetBoolean, "fmi3SetBoolean", Boolean, u8, |x| (x != 0) as u8 as f64);
+
+/// No variable of these FMUs is a String or Binary: the calls check their arguments and report
+/// every value reference as unknown or of the wrong type.
+fn no_values_of(inst: &mut Instance, ty: Ty, fname: &str, vrs: &[u32], n_values: usize) -> CallResult<Status> {
+    for &vr in vrs {
+        match inst.spec.var(vr) {
+            None => return err(format!("{fname}: unknown value reference {vr}")),
+            Some(v) => return err(format!("{fname}: variable `{}` (vr {vr}) is of type {:?}, not {:?}", v.name, v.ty, ty)),
+        }
+    }
+    if n_values != 0 {
+        return err(format!("{fname}: nValues = {n_values} but no value references were given"));
+    }
+    Ok(OK)
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetString(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *mut *const c_char, nValues: usize) -> Status {
+    call(instance, rule!("fmi3GetString"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice_mut(values, nValues, "values")?;
+        no_values_of(inst, Ty::String, "fmi3GetString", vrs, nValues)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetString(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *const *const c_char, nValues: usize) -> Status {
+    call(instance, rule!("fmi3SetString"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(values, nValues, "values")?;
+        no_values_of(inst, Ty::String, "fmi3SetString", vrs, nValues)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetBinary(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, valueSizes: *mut usize, values: *mut *const u8, nValues: usize) -> Status {
+    call(instance, rule!("fmi3GetBinary"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice_mut(valueSizes, nValues, "valueSizes")?;
+        slice_mut(values, nValues, "values")?;
+        no_values_of(inst, Ty::Binary, "fmi3GetBinary", vrs, nValues)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetBinary(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, valueSizes: *const usize, values: *const *const u8, nValues: usize) -> Status {
+    call(instance, rule!("fmi3SetBinary"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(valueSizes, nValues, "valueSizes")?;
+        slice(values, nValues, "values")?;
+        no_values_of(inst, Ty::Binary, "fmi3SetBinary", vrs, nValues)
+    })
+}
+
+fn clock_indices(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Vec<usize>> {
+    let mut idx = vec![];
+    for &vr in vrs {
+        match inst.store.index(vr) {
+            None => return err(format!("{fname}: unknown value reference {vr}")),
+            Some(i) if inst.spec.variables[i].ty != Ty::Clock => {
+                return err(format!("{fname}: `{}` (vr {vr}) is not a Clock", inst.spec.variables[i].name));
+            }
+            Some(i) => idx.push(i),
+        }
+    }
+    Ok(idx)
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetClock(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *mut u8) -> Status {
+    call(instance, rule!("fmi3GetClock"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let vals = slice_mut(values, nValueReferences, "values")?;
+        let idx = clock_indices(inst, "fmi3GetClock", vrs)?;
+        for (k, i) in idx.into_iter().enumerate() {
+            vals[k] = inst.store.clock[i] as u8;
+        }
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetClock(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *const u8) -> Status {
+    call(instance, rule!("fmi3SetClock"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let vals = slice(values, nValueReferences, "values")?;
+        let idx = clock_indices(inst, "fmi3SetClock", vrs)?;
+        for (k, &i) in idx.iter().enumerate() {
+            let v = &inst.spec.variables[i];
+            if v.causality != Causality::Input {
+                return err(format!("fmi3SetClock: `{}` is not an input Clock", v.name));
+            }
+            if vals[k] == 0 && inst.store.clock[i] {
+                return err(format!("fmi3SetClock: `{}` has canBeDeactivated = false", v.name));
+            }
+        }
+        for (k, i) in idx.into_iter().enumerate() {
+            if vals[k] != 0 {
+                inst.store.clock[i] = true;
+            }
+        }
+        inst.dirty = true;
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Getting variable dependency information
+
+fn dependencies(inst: &Instance, vr: u32, fname: &str) -> CallResult<Vec<u32>> {
+    let init = matches!(inst.mode, Mode::Instantiated | Mode::Initialization);
+    let lists: [&[(u32, Option<&'static [u32]>)]; 2] = if init { [inst.spec.initial_unknowns, &[]] } else { [inst.spec.outputs, inst.spec.derivative_deps] };
+    for l in lists {
+        if let Some((_, d)) = l.iter().find(|e| e.0 == vr) {
+            return Ok(match d {
+                Some(d) => d.to_vec(),
+                // no dependencies attribute: depends on every known
+                None => inst
+                    .spec
+                    .variables
+                    .iter()
+                    .filter(|v| {
+                        v.causality == Causality::Input
+                            || (inst.iface == Iface::ModelExchange && inst.spec.states.contains(&v.vr))
+                            || (init && v.causality == Causality::Parameter)
+                    })
+                    .map(|v| v.vr)
+                    .collect(),
+            });
+        }
+    }
+    match inst.spec.var(vr) {
+        None => err(format!("{fname}: unknown value reference {vr}")),
+        Some(v) => err(format!("{fname}: `{}` is not an unknown of the ModelStructure in {}", v.name, inst.mode)),
+    }
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetNumberOfVariableDependencies(instance: Instance_, valueReference: ValueReference, nDependencies: *mut usize) -> Status {
+    call(instance, rule!("fmi3GetNumberOfVariableDependencies"), |inst| {
+        let n = out(nDependencies, "nDependencies")?;
+        *n = dependencies(inst, valueReference, "fmi3GetNumberOfVariableDependencies")?.len();
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetVariableDependencies(
+    instance: Instance_,
+    dependent: ValueReference,
+    elementIndicesOfDependent: *mut usize,
+    independents: *mut ValueReference,
+    elementIndicesOfIndependents: *mut usize,
+    dependencyKinds: *mut i32,
+    nDependencies: usize,
+) -> Status {
+    call(instance, rule!("fmi3GetVariableDependencies"), |inst| {
+        let d = dependencies(inst, dependent, "fmi3GetVariableDependencies")?;
+        if d.len() != nDependencies {
+            return err(format!("fmi3GetVariableDependencies: nDependencies = {nDependencies} but the variable has {} dependencies", d.len()));
+        }
+        let e1 = slice_mut(elementIndicesOfDependent, nDependencies, "elementIndicesOfDependent")?;
+        let ind = slice_mut(independents, nDependencies, "independents")?;
+        let e2 = slice_mut(elementIndicesOfIndependents, nDependencies, "elementIndicesOfIndependents")?;
+        let kinds = slice_mut(dependencyKinds, nDependencies, "dependencyKinds")?;
+        for (k, vr) in d.into_iter().enumerate() {
+            e1[k] = 0;
+            ind[k] = vr;
+            e2[k] = 0;
+            kinds[k] = 5; // fmi3Dependent
+        }
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Getting and setting the internal FMU state
+
+unsafe fn snapshot<'a>(p: FmuState, fname: &str) -> CallResult<&'a mut Snapshot> {
+    if p.is_null() || (p as usize) % std::mem::align_of::<Snapshot>() != 0 {
+        return err(format!("{fname}: FMUState is NULL or not an FMU state of this library"));
+    }
+    let s = &mut *(p as *mut Snapshot);
+    if s.magic != STATE_MAGIC {
+        return err(format!("{fname}: FMUState is not a live FMU state of this library"));
+    }
+    Ok(s)
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetFMUState(instance: Instance_, FMUState: *mut FmuState) -> Status {
+    call(instance, rule!("fmi3GetFMUState"), |inst| {
+        let slot = out(FMUState, "FMUState")?;
+        let snap = inst.snapshot();
+        if slot.is_null() {
+            *slot = Box::into_raw(Box::new(snap)) as FmuState;
+        } else {
+            *snapshot(*slot, "fmi3GetFMUState")? = snap;
+        }
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetFMUState(instance: Instance_, FMUState: FmuState) -> Status {
+    call(instance, rule!("fmi3SetFMUState"), |inst| {
+        let s = snapshot(FMUState, "fmi3SetFMUState")?;
+        inst.restore(s)?;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3FreeFMUState(instance: Instance_, FMUState: *mut FmuState) -> Status {
+    call(instance, rule!("fmi3FreeFMUState"), |_inst| {
+        let slot = out(FMUState, "FMUState")?;
+        if slot.is_null() {
+            return Ok(OK);
+        }
+        let s = snapshot(*slot, "fmi3FreeFMUState")?;
+        s.magic = 0;
+        drop(Box::from_raw(s as *mut Snapshot));
+        *slot = std::ptr::null_mut();
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SerializedFMUStateSize(instance: Instance_, FMUState: FmuState, size: *mut usize) -> Status {
+    call(instance, rule!("fmi3SerializedFMUStateSize"), |inst| {
+        let s = snapshot(FMUState, "fmi3SerializedFMUStateSize")?;
+        let n = out(size, "size")?;
+        *n = inst.serialize(s).len();
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SerializeFMUState(instance: Instance_, FMUState: FmuState, serializedState: *mut u8, size: usize) -> Status {
+    call(instance, rule!("fmi3SerializeFMUState"), |inst| {
+        let s = snapshot(FMUState, "fmi3SerializeFMUState")?;
+        let bytes = inst.serialize(s);
+        if size != bytes.len() {
+            return err(format!("fmi3SerializeFMUState: size = {size} but the serialized state has {} bytes (ask fmi3SerializedFMUStateSize)", bytes.len()));
+        }
+        let dst = slice_mut(serializedState, size, "serializedState")?;
+        dst.copy_from_slice(&bytes);
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3DeserializeFMUState(instance: Instance_, serializedState: *const u8, size: usize, FMUState: *mut FmuState) -> Status {
+    call(instance, rule!("fmi3DeserializeFMUState"), |inst| {
+        let bytes = slice(serializedState, size, "serializedState")?;
+        let slot = out(FMUState, "FMUState")?;
+        let snap = inst.deserialize(bytes)?;
+        if slot.is_null() {
+            *slot = Box::into_raw(Box::new(snap)) as FmuState;
+        } else {
+            *snapshot(*slot, "fmi3DeserializeFMUState")? = snap;
+        }
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Getting partial derivatives (not provided: providesDirectionalDerivatives/AdjointDerivatives
+// are false in every modelDescription)
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetDirectionalDerivative(
+    instance: Instance_,
+    _unknowns: *const ValueReference,
+    _nUnknowns: usize,
+    _knowns: *const ValueReference,
+    _nKnowns: usize,
+    _seed: *const f64,
+    _nSeed: usize,
+    _sensitivity: *mut f64,
+    _nSensitivity: usize,
+) -> Status {
+    call(instance, rule!("fmi3GetDirectionalDerivative"), |_| err("fmi3GetDirectionalDerivative: not provided (providesDirectionalDerivatives = false)"))
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetAdjointDerivative(
+    instance: Instance_,
+    _unknowns: *const ValueReference,
+    _nUnknowns: usize,
+    _knowns: *const ValueReference,
+    _nKnowns: usize,
+    _seed: *const f64,
+    _nSeed: usize,
+    _sensitivity: *mut f64,
+    _nSensitivity: usize,
+) -> Status {
+    call(instance, rule!("fmi3GetAdjointDerivative"), |_| err("fmi3GetAdjointDerivative: not provided (providesAdjointDerivatives = false)"))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Configuration Mode (no structural parameters)
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EnterConfigurationMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3EnterConfigurationMode"), |_| err("fmi3EnterConfigurationMode: this FMU has no structural parameters"))
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3ExitConfigurationMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3ExitConfigurationMode"), |inst| {
+        inst.mode = Mode::Instantiated;
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Clock related functions
+
+fn clock_vars(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Vec<&'static super::spec::VarInfo>> {
+    Ok(clock_indices(inst, fname, vrs)?.into_iter().map(|i| &inst.spec.variables[i]).collect())
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetIntervalDecimal(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, intervals: *mut f64, qualifiers: *mut i32) -> Status {
+    call(instance, rule!("fmi3GetIntervalDecimal"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let iv = slice_mut(intervals, nValueReferences, "intervals")?;
+        let q = slice_mut(qualifiers, nValueReferences, "qualifiers")?;
+        for (k, v) in clock_vars(inst, "fmi3GetIntervalDecimal", vrs)?.into_iter().enumerate() {
+            match v.interval {
+                Some(x) => {
+                    iv[k] = x;
+                    q[k] = 1; // fmi3IntervalUnchanged: the interval of a constant Clock is known
+                }
+                None => return err(format!("fmi3GetIntervalDecimal: `{}` has no interval", v.name)),
+            }
+        }
+        Ok(OK)
+    })
+}
+
+/// intervalDecimal as counter / resolution with a decimal resolution, when that is exact.
+fn as_fraction(x: f64) -> Option<(u64, u64)> {
+    let mut res = 1u64;
+    for _ in 0..10 {
+        let c = x * res as f64;
+        if c == c.round() && c >= 0.0 && c < 1e15 {
+            return Some((c as u64, res));
+        }
+        res *= 10;
+    }
+    None
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetIntervalFraction(
+    instance: Instance_,
+    valueReferences: *const ValueReference,
+    nValueReferences: usize,
+    counters: *mut u64,
+    resolutions: *mut u64,
+    qualifiers: *mut i32,
+) -> Status {
+    call(instance, rule!("fmi3GetIntervalFraction"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let c = slice_mut(counters, nValueReferences, "counters")?;
+        let r = slice_mut(resolutions, nValueReferences, "resolutions")?;
+        let q = slice_mut(qualifiers, nValueReferences, "qualifiers")?;
+        for (k, v) in clock_vars(inst, "fmi3GetIntervalFraction", vrs)?.into_iter().enumerate() {
+            match v.interval.and_then(as_fraction) {
+                Some((cc, rr)) => {
+                    c[k] = cc;
+                    r[k] = rr;
+                    q[k] = 1;
+                }
+                None => return err(format!("fmi3GetIntervalFraction: the interval of `{}` has no exact decimal fraction", v.name)),
+            }
+        }
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetShiftDecimal(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, shifts: *mut f64) -> Status {
+    call(instance, rule!("fmi3GetShiftDecimal"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let s = slice_mut(shifts, nValueReferences, "shifts")?;
+        for k in 0..clock_vars(inst, "fmi3GetShiftDecimal", vrs)?.len() {
+            s[k] = 0.0;
+        }
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetShiftFraction(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, counters: *mut u64, resolutions: *mut u64) -> Status {
+    call(instance, rule!("fmi3GetShiftFraction"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        let c = slice_mut(counters, nValueReferences, "counters")?;
+        let r = slice_mut(resolutions, nValueReferences, "resolutions")?;
+        for k in 0..clock_vars(inst, "fmi3GetShiftFraction", vrs)?.len() {
+            c[k] = 0;
+            r[k] = 1;
+        }
+        Ok(OK)
+    })
+}
+
+fn constant_clock(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Status> {
+    for v in clock_vars(inst, fname, vrs)? {
+        return err(format!("{fname}: `{}` has intervalVariability = constant: its interval and shift cannot be set", v.name));
+    }
+    Ok(OK)
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetIntervalDecimal(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, intervals: *const f64) -> Status {
+    call(instance, rule!("fmi3SetIntervalDecimal"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(intervals, nValueReferences, "intervals")?;
+        constant_clock(inst, "fmi3SetIntervalDecimal", vrs)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetIntervalFraction(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, counters: *const u64, resolutions: *const u64) -> Status {
+    call(instance, rule!("fmi3SetIntervalFraction"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(counters, nValueReferences, "counters")?;
+        slice(resolutions, nValueReferences, "resolutions")?;
+        constant_clock(inst, "fmi3SetIntervalFraction", vrs)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetShiftDecimal(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, shifts: *const f64) -> Status {
+    call(instance, rule!("fmi3SetShiftDecimal"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(shifts, nValueReferences, "shifts")?;
+        constant_clock(inst, "fmi3SetShiftDecimal", vrs)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetShiftFraction(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, counters: *const u64, resolutions: *const u64) -> Status {
+    call(instance, rule!("fmi3SetShiftFraction"), |inst| {
+        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
+        slice(counters, nValueReferences, "counters")?;
+        slice(resolutions, nValueReferences, "resolutions")?;
+        constant_clock(inst, "fmi3SetShiftFraction", vrs)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EvaluateDiscreteStates(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3EvaluateDiscreteStates"), |_| err("fmi3EvaluateDiscreteStates: not provided (providesEvaluateDiscreteStates = false)"))
+}
+
+unsafe fn put_bool(p: *mut u8, v: bool) {
+    if !p.is_null() {
+        *p = v as u8;
+    }
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3UpdateDiscreteStates(
+    instance: Instance_,
+    discreteStatesNeedUpdate: *mut u8,
+    terminateSimulation: *mut u8,
+    nominalsOfContinuousStatesChanged: *mut u8,
+    valuesOfContinuousStatesChanged: *mut u8,
+    nextEventTimeDefined: *mut u8,
+    nextEventTime: *mut f64,
+) -> Status {
+    call(instance, rule!("fmi3UpdateDiscreteStates"), |inst| {
+        let t = inst.time;
+        let next = inst.model.update_discrete(&mut inst.store, t).or_else(err)?;
+        inst.store.clock.iter_mut().for_each(|c| *c = false);
+        inst.dirty = true;
+        if inst.log_enabled("logEvents") {
+            inst.log.emit(&inst.name, OK, "logEvents", &format!("discrete update at t = {t}; next time event {next:?}"));
+        }
+        put_bool(discreteStatesNeedUpdate, false);
+        put_bool(terminateSimulation, false);
+        put_bool(nominalsOfContinuousStatesChanged, false);
+        put_bool(valuesOfContinuousStatesChanged, false);
+        let next = next.filter(|_| inst.iface == Iface::ModelExchange);
+        put_bool(nextEventTimeDefined, next.is_some());
+        if !nextEventTime.is_null() {
+            *nextEventTime = next.unwrap_or(0.0);
+        }
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Model Exchange
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EnterContinuousTimeMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3EnterContinuousTimeMode"), |inst| {
+        inst.mode = Mode::ContinuousTime;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3CompletedIntegratorStep(instance: Instance_, _noSetFMUStatePriorToCurrentPoint: u8, enterEventMode: *mut u8, terminateSimulation: *mut u8) -> Status {
+    call(instance, rule!("fmi3CompletedIntegratorStep"), |inst| {
+        let e = out(enterEventMode, "enterEventMode")?;
+        let t = out(terminateSimulation, "terminateSimulation")?;
+        // the only events are time events, announced through nextEventTime
+        *e = 0;
+        *t = 0;
+        let _ = inst;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetTime(instance: Instance_, time: f64) -> Status {
+    call(instance, rule!("fmi3SetTime"), |inst| {
+        if !time.is_finite() {
+            return err(format!("fmi3SetTime: time = {time} must be finite"));
+        }
+        // (no stopTime check here: integrators evaluate the model past the end of their step)
+        inst.time = time;
+        inst.dirty = true;
+        Ok(OK)
+    })
+}
+
+fn check_n_states(inst: &Instance, n: usize, fname: &str) -> CallResult<()> {
+    if n != inst.spec.states.len() {
+        return err(format!("{fname}: nContinuousStates = {n} but the model has {} continuous states", inst.spec.states.len()));
+    }
+    Ok(())
+}
+
+fn ensure_prepared(inst: &mut Instance) -> CallResult<()> {
+    if !inst.prepared {
+        inst.prepare()?;
+    }
+    Ok(())
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3SetContinuousStates(instance: Instance_, continuousStates: *const f64, nContinuousStates: usize) -> Status {
+    call(instance, rule!("fmi3SetContinuousStates"), |inst| {
+        check_n_states(inst, nContinuousStates, "fmi3SetContinuousStates")?;
+        let x = slice(continuousStates, nContinuousStates, "continuousStates")?;
+        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
+            let name = inst.spec.var(inst.spec.states[k]).map_or("?", |v| v.name);
+            return err(format!("fmi3SetContinuousStates: state `{name}` = {} is not finite (the integration diverged)", x[k]));
+        }
+        inst.model.set_states(x);
+        inst.dirty = true;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetContinuousStateDerivatives(instance: Instance_, derivatives: *mut f64, nContinuousStates: usize) -> Status {
+    call(instance, rule!("fmi3GetContinuousStateDerivatives"), |inst| {
+        check_n_states(inst, nContinuousStates, "fmi3GetContinuousStateDerivatives")?;
+        let dx = slice_mut(derivatives, nContinuousStates, "derivatives")?;
+        ensure_prepared(inst)?;
+        inst.model.derivatives(&inst.store, inst.time, dx);
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetEventIndicators(instance: Instance_, eventIndicators: *mut f64, nEventIndicators: usize) -> Status {
+    call(instance, rule!("fmi3GetEventIndicators"), |inst| {
+        if nEventIndicators != inst.spec.n_event_indicators {
+            return err(format!("fmi3GetEventIndicators: nEventIndicators = {nEventIndicators} but the model has {}", inst.spec.n_event_indicators));
+        }
+        slice_mut(eventIndicators, nEventIndicators, "eventIndicators")?;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetContinuousStates(instance: Instance_, continuousStates: *mut f64, nContinuousStates: usize) -> Status {
+    call(instance, rule!("fmi3GetContinuousStates"), |inst| {
+        check_n_states(inst, nContinuousStates, "fmi3GetContinuousStates")?;
+        let x = slice_mut(continuousStates, nContinuousStates, "continuousStates")?;
+        ensure_prepared(inst)?;
+        inst.model.get_states(x);
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetNominalsOfContinuousStates(instance: Instance_, nominals: *mut f64, nContinuousStates: usize) -> Status {
+    call(instance, rule!("fmi3GetNominalsOfContinuousStates"), |inst| {
+        check_n_states(inst, nContinuousStates, "fmi3GetNominalsOfContinuousStates")?;
+        let x = slice_mut(nominals, nContinuousStates, "nominals")?;
+        inst.model.nominals(x);
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetNumberOfEventIndicators(instance: Instance_, nEventIndicators: *mut usize) -> Status {
+    call(instance, rule!("fmi3GetNumberOfEventIndicators"), |inst| {
+        *out(nEventIndicators, "nEventIndicators")? = inst.spec.n_event_indicators;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetNumberOfContinuousStates(instance: Instance_, nContinuousStates: *mut usize) -> Status {
+    call(instance, rule!("fmi3GetNumberOfContinuousStates"), |inst| {
+        *out(nContinuousStates, "nContinuousStates")? = inst.spec.states.len();
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Co-Simulation
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3EnterStepMode(instance: Instance_) -> Status {
+    call(instance, rule!("fmi3EnterStepMode"), |inst| {
+        inst.mode = Mode::Step;
+        Ok(OK)
+    })
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3GetOutputDerivatives(
+    instance: Instance_,
+    _valueReferences: *const ValueReference,
+    _nValueReferences: usize,
+    _orders: *const i32,
+    _values: *mut f64,
+    _nValues: usize,
+) -> Status {
+    call(instance, rule!("fmi3GetOutputDerivatives"), |_| err("fmi3GetOutputDerivatives: not provided (maxOutputDerivativeOrder = 0)"))
+}
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3DoStep(
+    instance: Instance_,
+    currentCommunicationPoint: f64,
+    communicationStepSize: f64,
+    _noSetFMUStatePriorToCurrentPoint: u8,
+    eventHandlingNeeded: *mut u8,
+    terminateSimulation: *mut u8,
+    earlyReturn: *mut u8,
+    lastSuccessfulTime: *mut f64,
+) -> Status {
+    call(instance, rule!("fmi3DoStep"), |inst| {
+        let (t, dt) = (currentCommunicationPoint, communicationStepSize);
+        if !t.is_finite() || !dt.is_finite() || dt <= 0.0 {
+            return err(format!("fmi3DoStep: currentCommunicationPoint = {t} must be finite and communicationStepSize = {dt} finite and > 0"));
+        }
+        if (t - inst.time).abs() > time_tol(inst.time) {
+            return err(format!("fmi3DoStep: currentCommunicationPoint = {t} but the FMU is at t = {}", inst.time));
+        }
+        if let Some(stop) = inst.stop_time {
+            if t + dt > stop + time_tol(stop) {
+                return err(format!("fmi3DoStep: the step to {} goes past stopTime = {stop}", t + dt));
+            }
+        }
+        let e = out(eventHandlingNeeded, "eventHandlingNeeded")?;
+        let term = out(terminateSimulation, "terminateSimulation")?;
+        let early = out(earlyReturn, "earlyReturn")?;
+        let last = out(lastSuccessfulTime, "lastSuccessfulTime")?;
+        *e = 0;
+        *term = 0;
+        *early = 0;
+        *last = t;
+        inst.model.do_step(&mut inst.store, t, dt).or_else(err)?;
+        inst.time = t + dt;
+        inst.dirty = true;
+        *last = inst.time;
+        Ok(OK)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scheduled Execution (not provided)
+
+#[no_mangle]
+pub unsafe extern "C" fn fmi3ActivateModelPartition(instance: Instance_, _clockReference: ValueReference, _activationTime: f64) -> Status {
+    call(instance, rule!("fmi3ActivateModelPartition"), |_| err("fmi3ActivateModelPartition: Scheduled Execution is not provided"))
+}
+
+/// Memory held by a live instance (for the memory report); 0 for an invalid handle.
+pub unsafe fn instance_heap_bytes(p: Instance_) -> usize {
+    instance(p).map_or(0, |i| i.heap_bytes())
+}

@@ -1,0 +1,419 @@
+//! One FMU instance: the state machine, logging, variable access with every argument check, and
+//! FMU-state snapshots. The C entry points in `api.rs` are thin wrappers around these methods.
+
+use super::codec::{self, Reader, Writer};
+use super::model::Model;
+use super::spec::{Causality, Initial, ModelSpec, Ty, Variability, VarInfo};
+use super::store::Store;
+use super::table::{Iface, Mode, Rule, CS, ME};
+use std::ffi::{c_char, c_void, CString};
+
+pub type Status = i32;
+pub const OK: Status = 0;
+pub const WARNING: Status = 1;
+pub const DISCARD: Status = 2;
+pub const ERROR: Status = 3;
+pub const FATAL: Status = 4;
+
+pub type LogCallback = Option<unsafe extern "C" fn(env: *mut c_void, status: Status, category: *const c_char, message: *const c_char)>;
+
+pub const INSTANCE_MAGIC: u64 = 0x5344_524c_5946_4d55; // "SDRLYFMU"
+pub const STATE_MAGIC: u64 = 0x5344_524c_5953_5441; // "SDRLYSTA"
+
+/// The error of an FMI call: status and message (already logged when returned to C).
+pub struct Fail {
+    pub status: Status,
+    pub msg: String,
+}
+
+pub type CallResult<T> = std::result::Result<T, Fail>;
+
+pub fn err<T>(msg: impl Into<String>) -> CallResult<T> {
+    Err(Fail { status: ERROR, msg: msg.into() })
+}
+
+pub struct Logger {
+    pub callback: LogCallback,
+    pub env: *mut c_void,
+    /// per log category: enabled
+    pub enabled: Vec<bool>,
+}
+
+// The environment pointer is the importer's; it is only handed back to its own callback.
+unsafe impl Send for Logger {}
+
+impl Logger {
+    pub fn emit(&self, name: &str, status: Status, category: &str, msg: &str) {
+        if let Some(cb) = self.callback {
+            let cat = CString::new(category).unwrap_or_default();
+            let text = CString::new(format!("[{name}] {msg}").replace('\0', " ")).unwrap_or_default();
+            // SAFETY: the importer gave us this callback for exactly this use.
+            unsafe { cb(self.env, status, cat.as_ptr(), text.as_ptr()) };
+        }
+    }
+}
+
+pub struct Instance {
+    pub magic: u64,
+    pub name: String,
+    pub spec: &'static ModelSpec,
+    pub iface: Iface,
+    pub mode: Mode,
+    pub store: Store,
+    pub model: Box<dyn Model>,
+    pub time: f64,
+    pub start_time: f64,
+    pub stop_time: Option<f64>,
+    pub event_mode_used: bool,
+    /// outputs in the store are stale
+    pub dirty: bool,
+    /// the model was initialised from the current parameters (Initialization Mode)
+    pub prepared: bool,
+    pub log: Logger,
+    pub factory: fn() -> Box<dyn Model>,
+}
+
+/// What fmi3GetFMUState hands out.
+pub struct Snapshot {
+    pub magic: u64,
+    pub token: &'static str,
+    pub mode: Mode,
+    pub time: f64,
+    pub start_time: f64,
+    pub stop_time: Option<f64>,
+    pub prepared: bool,
+    pub val: Vec<f64>,
+    pub clock: Vec<bool>,
+    pub model: Box<dyn Model>,
+}
+
+impl Instance {
+    pub fn new(
+        name: String,
+        spec: &'static ModelSpec,
+        iface: Iface,
+        factory: fn() -> Box<dyn Model>,
+        logging_on: bool,
+        callback: LogCallback,
+        env: *mut c_void,
+    ) -> Instance {
+        Instance {
+            magic: INSTANCE_MAGIC,
+            name,
+            spec,
+            iface,
+            mode: Mode::Instantiated,
+            store: Store::new(spec),
+            model: factory(),
+            time: 0.0,
+            start_time: 0.0,
+            stop_time: None,
+            event_mode_used: false,
+            dirty: true,
+            prepared: false,
+            log: Logger { callback, env, enabled: vec![logging_on; spec.log_categories.len()] },
+            factory,
+        }
+    }
+
+    pub fn log_enabled(&self, category: &str) -> bool {
+        self.spec.category_index(category).map_or(false, |i| self.log.enabled[i])
+    }
+
+    /// Logs in a category when enabled; errors and fatal errors are always logged.
+    pub fn log(&self, status: Status, category: &str, msg: &str) {
+        if status >= ERROR || self.log_enabled(category) {
+            self.log.emit(&self.name, status, category, msg);
+        }
+    }
+
+    pub fn log_error(&self, msg: &str) {
+        self.log(ERROR, "logStatusError", msg);
+    }
+
+    /// Checks the call against the standard's table. An illegal call leaves the state as it is.
+    pub fn check(&self, rule: &Rule) -> CallResult<()> {
+        if self.mode == Mode::Fatal {
+            return Err(Fail { status: ERROR, msg: format!("{}: the instance had a fatal error; only fmi3FreeInstance is allowed", rule.name) });
+        }
+        let iface_bit = match self.iface {
+            Iface::ModelExchange => ME,
+            Iface::CoSimulation => CS,
+        };
+        if rule.ifaces & iface_bit == 0 {
+            let kind = match self.iface {
+                Iface::ModelExchange => "Model Exchange",
+                Iface::CoSimulation => "Co-Simulation",
+            };
+            return err(format!("{}: not available in {kind}", rule.name));
+        }
+        if rule.states & self.mode.bit() == 0 {
+            return err(format!("{}: illegal call in state {}", rule.name, self.mode));
+        }
+        if self.log_enabled("logCalls") {
+            self.log.emit(&self.name, OK, "logCalls", &format!("{} (state {})", rule.name, self.mode));
+        }
+        Ok(())
+    }
+
+    fn var_for_access(&self, vr: u32, access: Ty, fname: &str) -> CallResult<(usize, &'static VarInfo)> {
+        let i = match self.store.index(vr) {
+            Some(i) => i,
+            None => return err(format!("{fname}: unknown value reference {vr}")),
+        };
+        let v = &self.spec.variables[i];
+        if !v.ty.accessed_by(access) {
+            return err(format!("{fname}: variable `{}` (vr {vr}) is of type {:?}; use fmi3Get/Set{}", v.name, v.ty, v.ty.access_name()));
+        }
+        Ok((i, v))
+    }
+
+    fn check_clocked_access(&self, v: &VarInfo, fname: &str) -> CallResult<()> {
+        if v.is_clocked() && self.mode != Mode::Initialization {
+            let active = self.mode == Mode::Event && v.clocks.iter().any(|c| self.store.clock_active(*c));
+            if !active {
+                let names: Vec<&str> = v.clocks.iter().filter_map(|c| self.spec.var(*c)).map(|c| c.name).collect();
+                return err(format!(
+                    "{fname}: `{}` is a clocked variable of {:?}, which is not active; clocked variables can be accessed only in Event Mode while their clock is active, or in Initialization Mode",
+                    v.name, names
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Brings the store up to date before a read.
+    pub fn refresh(&mut self) -> CallResult<()> {
+        if self.mode == Mode::Initialization && !self.prepared {
+            self.prepare()?;
+        }
+        if self.dirty && self.mode != Mode::Instantiated && self.mode != Mode::Configuration && self.prepared {
+            self.model.compute(&mut self.store, self.time);
+            self.dirty = false;
+        }
+        Ok(())
+    }
+
+    /// Initialises the model from the current parameters (Initialization Mode).
+    pub fn prepare(&mut self) -> CallResult<()> {
+        match self.model.initialize(&mut self.store, self.start_time) {
+            Ok(()) => {
+                self.prepared = true;
+                self.dirty = true;
+                Ok(())
+            }
+            Err(m) => err(m),
+        }
+    }
+
+    /// Reads values: `vrs` index variables, each of whose scalar values is put through `put`.
+    pub fn get_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, mut put: impl FnMut(usize, f64)) -> CallResult<()> {
+        // check everything before computing or writing anything
+        let mut idx = Vec::with_capacity(vrs.len());
+        for &vr in vrs {
+            let (i, v) = self.var_for_access(vr, access, fname)?;
+            self.check_clocked_access(v, fname)?;
+            idx.push(i);
+        }
+        if n_values != vrs.len() {
+            return err(format!("{fname}: nValues = {n_values} but the {} value references are scalars that need {} values", vrs.len(), vrs.len()));
+        }
+        self.refresh()?;
+        for (k, i) in idx.into_iter().enumerate() {
+            put(k, self.store.val[i]);
+        }
+        Ok(())
+    }
+
+    /// Whether the variable may be set in the current state (FMI 3.0, 2.3 per state).
+    fn settable(&self, v: &VarInfo) -> Result<(), String> {
+        if v.variability == Variability::Constant {
+            return Err(format!("`{}` is a constant", v.name));
+        }
+        match v.causality {
+            Causality::CalculatedParameter => return Err(format!("`{}` is a calculated parameter", v.name)),
+            Causality::Output => return Err(format!("`{}` is an output", v.name)),
+            Causality::Independent => return Err(format!("`{}` is the independent variable (set time with fmi3SetTime or fmi3DoStep)", v.name)),
+            _ => {}
+        }
+        let state = self.spec.states.contains(&v.vr);
+        let ok = match self.mode {
+            Mode::Instantiated => matches!(v.initial, Initial::Exact | Initial::Approx),
+            Mode::Initialization => v.initial == Initial::Exact,
+            Mode::Event | Mode::Step => v.causality == Causality::Input || (v.causality == Causality::Parameter && v.variability == Variability::Tunable),
+            Mode::ContinuousTime => v.causality == Causality::Input && v.variability == Variability::Continuous,
+            Mode::Configuration => v.causality == Causality::StructuralParameter,
+            _ => false,
+        };
+        if ok && (v.causality == Causality::Local && !(state && matches!(self.mode, Mode::Instantiated | Mode::Initialization))) {
+            return Err(format!("`{}` is a local variable", v.name));
+        }
+        if ok {
+            Ok(())
+        } else {
+            let what = match (v.causality, v.variability) {
+                (Causality::Parameter, Variability::Fixed) => "a fixed parameter (settable in Instantiated and Initialization Mode only)".to_string(),
+                (Causality::Local, _) if state => "a continuous state (set it with fmi3SetContinuousStates)".to_string(),
+                (Causality::Local, _) => "a local variable".to_string(),
+                (c, var) => format!("of causality {c:?} and variability {var:?}"),
+            };
+            Err(format!("`{}` is {what}; it cannot be set in {}", v.name, self.mode))
+        }
+    }
+
+    /// Writes values after checking every reference, type, state rule and value.
+    pub fn set_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, get: impl Fn(usize) -> f64) -> CallResult<()> {
+        let mut idx = Vec::with_capacity(vrs.len());
+        for &vr in vrs {
+            let (i, v) = self.var_for_access(vr, access, fname)?;
+            if let Err(m) = self.settable(v) {
+                return err(format!("{fname}: {m}"));
+            }
+            self.check_clocked_access(v, fname)?;
+            idx.push(i);
+        }
+        if n_values != vrs.len() {
+            return err(format!("{fname}: nValues = {n_values} but the {} value references are scalars that need {} values", vrs.len(), vrs.len()));
+        }
+        for (k, &i) in idx.iter().enumerate() {
+            let v = &self.spec.variables[i];
+            let x = get(k);
+            if let Some(lo) = v.min {
+                if x < lo {
+                    return err(format!("{fname}: `{}` = {x} is below its minimum {lo}", v.name));
+                }
+            }
+            if let Some(hi) = v.max {
+                if x > hi {
+                    return err(format!("{fname}: `{}` = {x} is above its maximum {hi}", v.name));
+                }
+            }
+            if v.ty == Ty::Enumeration {
+                let items = v.declared_type.and_then(|t| self.spec.enumerations.iter().find(|e| e.0 == t)).map(|e| e.1).unwrap_or(&[]);
+                if !items.iter().any(|it| it.1 as f64 == x) {
+                    let ok: Vec<String> = items.iter().map(|it| format!("{} = {}", it.1, it.0)).collect();
+                    return err(format!("{fname}: `{}` = {x} is not an item of {}: {}", v.name, v.declared_type.unwrap_or("?"), ok.join(", ")));
+                }
+            }
+        }
+        for (k, i) in idx.into_iter().enumerate() {
+            self.store.val[i] = get(k);
+        }
+        if !vrs.is_empty() {
+            self.dirty = true;
+            if matches!(self.mode, Mode::Initialization) {
+                self.prepared = false;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn reset(&mut self) {
+        self.store.reset();
+        self.model = (self.factory)();
+        self.mode = Mode::Instantiated;
+        self.time = 0.0;
+        self.start_time = 0.0;
+        self.stop_time = None;
+        self.dirty = true;
+        self.prepared = false;
+    }
+
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            magic: STATE_MAGIC,
+            token: self.spec.instantiation_token,
+            mode: self.mode,
+            time: self.time,
+            start_time: self.start_time,
+            stop_time: self.stop_time,
+            prepared: self.prepared,
+            val: self.store.val.clone(),
+            clock: self.store.clock.clone(),
+            model: self.model.box_clone(),
+        }
+    }
+
+    pub fn restore(&mut self, s: &Snapshot) -> CallResult<()> {
+        if s.token != self.spec.instantiation_token {
+            return err("fmi3SetFMUState: the FMU state belongs to another FMU");
+        }
+        self.mode = s.mode;
+        self.time = s.time;
+        self.start_time = s.start_time;
+        self.stop_time = s.stop_time;
+        self.prepared = s.prepared;
+        self.store.val.clone_from(&s.val);
+        self.store.clock.clone_from(&s.clock);
+        self.model = s.model.box_clone();
+        self.dirty = true;
+        Ok(())
+    }
+
+    pub fn serialize(&self, s: &Snapshot) -> Vec<u8> {
+        let mut w = Writer::new();
+        w.buf.extend_from_slice(codec::MAGIC);
+        w.str(s.token);
+        w.bool(s.mode == Mode::Fatal);
+        w.buf.push(s.mode.code());
+        w.f64(s.time);
+        w.f64(s.start_time);
+        w.bool(s.stop_time.is_some());
+        w.f64(s.stop_time.unwrap_or(0.0));
+        w.bool(s.prepared);
+        w.f64s(&s.val);
+        w.usize(s.clock.len());
+        for c in &s.clock {
+            w.bool(*c);
+        }
+        s.model.save(&mut w);
+        w.buf
+    }
+
+    pub fn deserialize(&self, bytes: &[u8]) -> CallResult<Snapshot> {
+        let r = &mut Reader::new(bytes);
+        let res = (|| -> codec::CodecResult<Snapshot> {
+            r.magic(codec::MAGIC)?;
+            let token = r.str()?;
+            if token != self.spec.instantiation_token {
+                return Err(format!("the serialized state belongs to another FMU (token {token})"));
+            }
+            let _fatal = r.bool()?;
+            let mode = Mode::from_code(r.u8()?).ok_or("serialized FMU state is corrupt (mode)")?;
+            let time = r.f64()?;
+            let start_time = r.f64()?;
+            let has_stop = r.bool()?;
+            let stop = r.f64()?;
+            let prepared = r.bool()?;
+            let val = r.f64s()?;
+            if val.len() != self.store.val.len() {
+                return Err("serialized FMU state has the wrong number of variables".into());
+            }
+            let nc = r.usize()?;
+            if nc != self.store.clock.len() {
+                return Err("serialized FMU state has the wrong number of clocks".into());
+            }
+            let clock = (0..nc).map(|_| r.bool()).collect::<codec::CodecResult<Vec<bool>>>()?;
+            let mut model = (self.factory)();
+            model.load(r)?;
+            r.finish()?;
+            Ok(Snapshot {
+                magic: STATE_MAGIC,
+                token: self.spec.instantiation_token,
+                mode,
+                time,
+                start_time,
+                stop_time: if has_stop { Some(stop) } else { None },
+                prepared,
+                val,
+                clock,
+                model,
+            })
+        })();
+        res.or_else(|m| err(format!("fmi3DeserializeFMUState: {m}")))
+    }
+
+    pub fn heap_bytes(&self) -> usize {
+        std::mem::size_of::<Instance>() + self.store.val.len() * 9 + self.model.heap_bytes() + self.name.len()
+    }
+}

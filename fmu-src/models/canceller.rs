@@ -1,0 +1,100 @@
+//! `Canceller`: K(z) alone. Samples the input y at t0 + k h and holds u_d. At a communication
+//! point that is a sampling instant the output is u_d[k] computed from the y set at that point
+//! (direct feedthrough, declared in the ModelStructure); the sample is committed by the next
+//! fmi3DoStep. Inside a longer step the input is held, so samples inside it see the same y.
+
+use super::engine::{tolerance, Canceller};
+use super::specs::canceller as md;
+use super::station::check_inputs;
+use super::synth::{read_params, synthesize, ParamVrs};
+use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
+use crate::fmu::fmi3::model::{Model, ModelResult};
+use crate::fmu::fmi3::store::Store;
+
+static PARAMS: ParamVrs = ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS) };
+
+#[derive(Clone, Default)]
+pub struct CancellerModel {
+    k: Option<Canceller>,
+    h: f64,
+    t0: f64,
+    k_next: u64,
+    ud: [f64; 2],
+}
+
+impl CancellerModel {
+    fn next_sample(&self) -> f64 {
+        self.t0 + self.k_next as f64 * self.h
+    }
+    fn due(&self, t: f64) -> bool {
+        self.k.is_some() && self.next_sample() <= t + tolerance(self.h, t)
+    }
+}
+
+pub fn create() -> Box<dyn Model> {
+    Box::new(CancellerModel::default())
+}
+
+impl Model for CancellerModel {
+    fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
+        let lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let syn = synthesize(&lp).map_err(|e| e.to_string())?;
+        s.set(md::GAMMA, syn.gamma);
+        s.set(md::CANCELLER_ORDER, syn.canceller.order() as f64);
+        *self = CancellerModel { k: Some(syn.canceller), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
+        Ok(())
+    }
+
+    fn compute(&mut self, s: &mut Store, t: f64) {
+        let ud = match &self.k {
+            Some(k) if self.due(t) => k.output(s.get2(md::Y_I, md::Y_Q)).0,
+            _ => self.ud,
+        };
+        s.set2(md::UD_I, md::UD_Q, ud);
+    }
+
+    fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
+        let y = check_inputs(s, &[md::Y_I, md::Y_Q], t)?;
+        let t_end = t + dt;
+        let tol_end = tolerance(self.h, t_end);
+        while self.k.is_some() && (self.due(t) || self.next_sample() < t_end - tol_end) {
+            let k = self.k.as_mut().unwrap();
+            self.ud = k.sample(y);
+            if !k.finite() {
+                return Err(format!("the canceller state diverged at t = {}", self.next_sample()));
+            }
+            self.k_next += 1;
+        }
+        Ok(())
+    }
+
+    fn update_discrete(&mut self, _s: &mut Store, _t: f64) -> ModelResult<Option<f64>> {
+        Ok(None)
+    }
+    fn next_time_event(&self) -> Option<f64> {
+        None
+    }
+
+    fn save(&self, w: &mut Writer) {
+        w.bool(self.k.is_some());
+        if let Some(k) = &self.k {
+            k.save(w);
+        }
+        w.f64(self.h);
+        w.f64(self.t0);
+        w.u64(self.k_next);
+        w.f64(self.ud[0]);
+        w.f64(self.ud[1]);
+    }
+    fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
+        let k = if r.bool()? { Some(Canceller::load(r)?) } else { None };
+        *self = CancellerModel { k, h: r.f64()?, t0: r.f64()?, k_next: r.u64()?, ud: [r.f64()?, r.f64()?] };
+        Ok(())
+    }
+    fn box_clone(&self) -> Box<dyn Model> {
+        Box::new(self.clone())
+    }
+    fn heap_bytes(&self) -> usize {
+        std::mem::size_of::<Self>() + self.k.as_ref().map_or(0, |k| k.heap_bytes())
+    }
+}

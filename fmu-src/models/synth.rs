@@ -1,0 +1,169 @@
+//! From the FMU parameters to the relay model and its canceller.
+//!
+//! `synthesize` is the seam to the design core: it must return a canceller in internal-model
+//! form (Q stable, G22 the exact sampled model u_d -> y_d) and the verified gamma. Until
+//! `sdrelay::design` is merged it returns the stand-in Q = I (perfect loop-back cancellation of
+//! the sampled signal, u_d[n] = (F v)(n h)) with gamma = NaN.
+
+use super::engine::{Canceller, DSys};
+use crate::error::{Error, Result};
+use crate::fmu::fmi3::store::Store;
+use crate::linalg::{self as la};
+use crate::lti::{Dss, Ss, Tf};
+use crate::plant::{Pulse, RelayParams};
+
+/// The value references of the loop parameters in one modelDescription (`None`: the FMU does
+/// not have that parameter).
+pub struct ParamVrs {
+    pub h: Option<u32>,
+    pub a1: u32,
+    pub a2: u32,
+    pub r: u32,
+    pub l: u32,
+    pub f: u32,
+    pub t_p: u32,
+    pub t_f: u32,
+    pub w: Option<u32>,
+    pub n: Option<u32>,
+    pub eps: Option<u32>,
+}
+
+pub struct LoopParams {
+    pub p: RelayParams,
+    pub pulse: Pulse,
+    pub n: usize,
+    pub eps: f64,
+}
+
+fn positive(x: f64, name: &str) -> Result<()> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(name, format!("must be finite and > 0, got {x}")))
+    }
+}
+
+/// Reads and checks the parameters. A failure names the variable and the accepted range.
+pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
+    let pulse = match v.w.map(|w| s.get(w) as i64) {
+        None | Some(1) => Pulse::Square,
+        Some(2) => Pulse::Rrc,
+        Some(k) => return Err(Error::param("W", format!("must be 1 (square) or 2 (rrc), got {k}"))),
+    };
+    let mut p = RelayParams::preset(pulse);
+    let h_given = v.h.is_some();
+    p.h = v.h.map_or(1.0, |h| s.get(h));
+    p.a1 = s.get(v.a1);
+    p.a2 = s.get(v.a2);
+    p.r = s.get(v.r);
+    p.l = s.get(v.l);
+    p.f = s.get(v.f);
+    let (tp, tf) = (s.get(v.t_p), s.get(v.t_f));
+    positive(tp, "T_P")?;
+    if !(tf.is_finite() && tf >= 0.0) {
+        return Err(Error::param("T_F", format!("must be finite and >= 0, got {tf}")));
+    }
+    p.post = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tp, 1.0]), 2, "T_P")?;
+    p.anti_alias = if tf == 0.0 { Ss::gain(la::eye(2)) } else { Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tf, 1.0]), 2, "T_F")? };
+    let n = match v.n.map(|k| s.get(k)) {
+        None => 1,
+        Some(k) if k >= 1.0 && k <= crate::plant::MAX_LIFTING as f64 => k as usize,
+        Some(k) => return Err(Error::param("N", format!("must be in 1..={}, got {k}", crate::plant::MAX_LIFTING))),
+    };
+    let eps = v.eps.map_or(0.0, |e| s.get(e));
+    if v.eps.is_some() {
+        positive(eps, "eps")?;
+    }
+    if h_given {
+        p.validate(n)?;
+    } else {
+        // the plant alone: any delay is exact; check the rest with a grid that contains L
+        if !(p.l.is_finite() && p.l >= 0.0 && p.l <= 1e6) {
+            return Err(Error::param("L", format!("must be finite and in [0, 1e6], got {}", p.l)));
+        }
+        let mut q = p.clone();
+        q.h = if p.l > 0.0 { p.l } else { 1.0 };
+        q.validate(1)?;
+    }
+    Ok(LoopParams { p, pulse, n, eps })
+}
+
+pub struct Synthesis {
+    pub canceller: Canceller,
+    /// verified L2-induced norm bound (NaN for the stand-in)
+    pub gamma: f64,
+    pub method: &'static str,
+}
+
+/// The canceller for these parameters (see the module comment).
+pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
+    let g22 = g22_exact(&lp.p, lp.n)?;
+    let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
+    let canceller = Canceller::new(DSys::from_dss(&q), DSys::from_dss(&g22)).map_err(|e| Error::numerical(e))?;
+    let _ = (lp.pulse, lp.eps);
+    Ok(Synthesis { canceller, gamma: f64::NAN, method: "stand-in Q = I (design core not merged yet)" })
+}
+
+/// The exact sampled model u_d -> y_d of the loop-back path (v = 0): the analog states that
+/// reach y (F and the delayed copy of P) at the sampling instants, plus a delay line of past
+/// u_d. With L = (qd N + r) h/N the delayed held signal is u_d[n-qd-1] on [n h, n h + r h/N)
+/// and u_d[n-qd] after.
+pub fn g22_exact(p: &RelayParams, n: usize) -> Result<Dss> {
+    let q = p.delay_steps(n)?;
+    let tau = p.h / n as f64;
+    let (qd, r) = (q / n, q % n);
+    let f = &p.anti_alias;
+    let pp = &p.post;
+    let g = la::scale(p.alpha(), &p.a_l());
+    let (nf, np) = (f.order(), pp.order());
+    let ns = nf + np;
+    let mut a_s = la::zeros(ns, ns);
+    let mut b_s = la::zeros(ns, 2);
+    let mut c_s = la::zeros(2, ns);
+    if nf > 0 {
+        la::put(&mut a_s, 0, 0, &f.a);
+        la::put(&mut a_s, 0, nf, &(&f.b * &g * &pp.c));
+        la::put(&mut c_s, 0, 0, &f.c);
+    }
+    la::put(&mut a_s, nf, nf, &pp.a);
+    la::put(&mut b_s, nf, 0, &pp.b);
+    la::put(&mut c_s, 0, nf, &(&f.d * &g * &pp.c));
+    // x[n+1] = phi x[n] + sum over lags of gam_lag u_d[n - lag]
+    let mut terms: Vec<(usize, la::M)> = vec![];
+    let phi;
+    if r > 0 {
+        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, r as f64 * tau)?;
+        let (p2, g2) = la::c2d_zoh(&a_s, &b_s, p.h - r as f64 * tau)?;
+        phi = &p2 * &p1;
+        terms.push((qd + 1, &p2 * &g1));
+        terms.push((qd, g2));
+    } else {
+        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, p.h)?;
+        phi = p1;
+        terms.push((qd, g1));
+    }
+    let depth = terms.iter().map(|t| t.0).max().unwrap_or(0);
+    let nx = ns + 2 * depth;
+    let mut a = la::zeros(nx, nx);
+    let mut b = la::zeros(nx, 2);
+    la::put(&mut a, 0, 0, &phi);
+    for (lag, m) in &terms {
+        if *lag == 0 {
+            let cur = la::block(&b, 0, 0, ns, 2);
+            la::put(&mut b, 0, 0, &(cur + m));
+        } else {
+            let col = ns + 2 * (lag - 1);
+            let cur = la::block(&a, 0, col, ns, 2);
+            la::put(&mut a, 0, col, &(cur + m));
+        }
+    }
+    if depth > 0 {
+        la::put(&mut b, ns, 0, &la::eye(2));
+        for j in 2..=depth {
+            la::put(&mut a, ns + 2 * (j - 1), ns + 2 * (j - 2), &la::eye(2));
+        }
+    }
+    let mut c = la::zeros(2, nx);
+    la::put(&mut c, 0, 0, &c_s);
+    Ok(Dss { a, b, c, d: la::zeros(2, 2) })
+}

@@ -1,0 +1,65 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription
+  fmiVersion="3.0"
+  modelName="RelayPlant"
+  description="The analog part of the relay alone: y = F [v + alpha A_L u(t-L)], u = P u_d, z = v - u, with u_d an input held by the master"
+  generationTool="sdrelay"
+  instantiationToken="{5d7e1a00-0001-4c0d-9e11-7e1a75a71004}"
+  variableNamingConvention="flat">
+
+  <CoSimulation modelIdentifier="RelayPlant" canGetAndSetFMUState="true" canSerializeFMUState="true" canHandleVariableCommunicationStepSize="true" hasEventMode="false"/>
+
+  <UnitDefinitions>
+    <Unit name="s"><BaseUnit s="1"/></Unit>
+    <Unit name="Hz"><BaseUnit s="-1"/></Unit>
+  </UnitDefinitions>
+
+  <LogCategories>
+    <Category name="logEvents" description="sampling instants, delayed-hold switches and mode changes"/>
+    <Category name="logStatusWarning" description="warnings"/>
+    <Category name="logStatusError" description="errors: illegal calls, bad arguments, invalid parameters, divergence"/>
+    <Category name="logStatusFatal" description="fatal errors"/>
+    <Category name="logCalls" description="every FMI function call"/>
+  </LogCategories>
+
+  <DefaultExperiment startTime="0" stopTime="200" stepSize="0.25"/>
+
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous" unit="s" description="simulation time"/>
+
+    <Float64 name="v_I" valueReference="1" causality="input" start="0" description="received baseband from the base station, in-phase"/>
+    <Float64 name="v_Q" valueReference="2" causality="input" start="0" description="received baseband, quadrature"/>
+    <Float64 name="ud_I" valueReference="3" causality="input" start="0" description="held canceller output u_d (connect Canceller.ud_I), in-phase; held constant over each communication step"/>
+    <Float64 name="ud_Q" valueReference="4" causality="input" start="0" description="held canceller output u_d, quadrature"/>
+
+    <Float64 name="u_I" valueReference="10" causality="output" description="relay output u = P u_d, in-phase"/>
+    <Float64 name="u_Q" valueReference="11" causality="output" description="relay output, quadrature"/>
+    <Float64 name="y_I" valueReference="12" causality="output" description="antenna signal after F, y = F [v + alpha A_L u(t-L)], in-phase"/>
+    <Float64 name="y_Q" valueReference="13" causality="output" description="antenna signal after F, quadrature"/>
+    <Float64 name="z_I" valueReference="14" causality="output" description="error z = v - u, in-phase"/>
+    <Float64 name="z_Q" valueReference="15" causality="output" description="error z = v - u, quadrature"/>
+
+    <Float64 name="a1" valueReference="101" causality="parameter" variability="fixed" start="1" description="low-noise amplifier gain; finite, &gt;= 0"/>
+    <Float64 name="a2" valueReference="102" causality="parameter" variability="fixed" start="2000" description="power amplifier gain; finite, &gt;= 0"/>
+    <Float64 name="r" valueReference="103" causality="parameter" variability="fixed" start="0.15" description="attenuation of the coupling channel; finite, &gt;= 0 (alpha = a1 a2 r must be finite)"/>
+    <Float64 name="L" valueReference="104" causality="parameter" variability="fixed" start="1" unit="s" description="loop-back delay; finite, 0 &lt;= L &lt;= 1e6 (any value: the plant delays its input exactly)"/>
+    <Float64 name="f" valueReference="105" causality="parameter" variability="fixed" start="10000" unit="Hz" description="carrier frequency (enters through A_L = rotation by 2 pi f L); finite"/>
+    <Float64 name="T_P" valueReference="106" causality="parameter" variability="fixed" start="0.001" unit="s" description="time constant of the post filter P(s) = 1/(T_P s + 1) on I and Q; finite, &gt; 0"/>
+    <Float64 name="T_F" valueReference="107" causality="parameter" variability="fixed" start="0" unit="s" description="time constant of the anti-alias filter F(s) = 1/(T_F s + 1); 0 gives F = I; finite, &gt;= 0"/>
+  </ModelVariables>
+
+  <ModelStructure>
+    <Output valueReference="10" dependencies=""/>
+    <Output valueReference="11" dependencies=""/>
+    <Output valueReference="12" dependencies="1"/>
+    <Output valueReference="13" dependencies="2"/>
+    <Output valueReference="14" dependencies="1"/>
+    <Output valueReference="15" dependencies="2"/>
+    <InitialUnknown valueReference="10"/>
+    <InitialUnknown valueReference="11"/>
+    <InitialUnknown valueReference="12"/>
+    <InitialUnknown valueReference="13"/>
+    <InitialUnknown valueReference="14"/>
+    <InitialUnknown valueReference="15"/>
+  </ModelStructure>
+</fmiModelDescription>

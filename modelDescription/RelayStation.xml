@@ -1,0 +1,112 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription
+  fmiVersion="3.0"
+  modelName="RelayStation"
+  description="Full-duplex amplify-and-forward relay: analog loop (anti-alias filter F, post filter P, loop-back alpha A_L u(t-L)) closed by the sampled-data H-infinity canceller K(z), synthesised in Initialization Mode"
+  generationTool="sdrelay"
+  instantiationToken="{5d7e1a00-0001-4c0d-9e11-7e1a75a71001}"
+  variableNamingConvention="flat">
+
+  <ModelExchange modelIdentifier="RelayStation" canGetAndSetFMUState="true" canSerializeFMUState="true" needsCompletedIntegratorStep="false"/>
+
+  <CoSimulation modelIdentifier="RelayStation" canGetAndSetFMUState="true" canSerializeFMUState="true" canHandleVariableCommunicationStepSize="true" fixedInternalStepSize="1" hasEventMode="false"/>
+
+  <UnitDefinitions>
+    <Unit name="s"><BaseUnit s="1"/></Unit>
+    <Unit name="Hz"><BaseUnit s="-1"/></Unit>
+  </UnitDefinitions>
+
+  <TypeDefinitions>
+    <EnumerationType name="Pulse">
+      <Item name="square" value="1" description="square pulse, design weight W(s) = 1/(2s+1)"/>
+      <Item name="rrc" value="2" description="root-raised-cosine pulse, design weight W(s) = 1/(2s+1)^4"/>
+    </EnumerationType>
+  </TypeDefinitions>
+
+  <LogCategories>
+    <Category name="logEvents" description="sampling instants, delayed-hold switches and mode changes"/>
+    <Category name="logStatusWarning" description="warnings"/>
+    <Category name="logStatusError" description="errors: illegal calls, bad arguments, invalid parameters, divergence"/>
+    <Category name="logStatusFatal" description="fatal errors"/>
+    <Category name="logCalls" description="every FMI function call"/>
+  </LogCategories>
+
+  <DefaultExperiment startTime="0" stopTime="200" stepSize="0.25"/>
+
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous" unit="s" description="simulation time"/>
+
+    <Float64 name="v_I" valueReference="1" causality="input" start="0" description="received baseband from the base station, in-phase"/>
+    <Float64 name="v_Q" valueReference="2" causality="input" start="0" description="received baseband from the base station, quadrature"/>
+
+    <Float64 name="u_I" valueReference="10" causality="output" description="relay output u = P H u_d, in-phase"/>
+    <Float64 name="u_Q" valueReference="11" causality="output" description="relay output u = P H u_d, quadrature"/>
+    <Float64 name="y_I" valueReference="12" causality="output" description="antenna signal after F, y = F [v + alpha A_L u(t-L)], in-phase"/>
+    <Float64 name="y_Q" valueReference="13" causality="output" description="antenna signal after F, quadrature"/>
+    <Float64 name="z_I" valueReference="14" causality="output" description="error z = v - u, in-phase"/>
+    <Float64 name="z_Q" valueReference="15" causality="output" description="error z = v - u, quadrature"/>
+    <Float64 name="ud_I" valueReference="16" causality="output" variability="discrete" description="held canceller output u_d, in-phase"/>
+    <Float64 name="ud_Q" valueReference="17" causality="output" variability="discrete" description="held canceller output u_d, quadrature"/>
+
+    <Float64 name="x_F_I" valueReference="20" causality="local" variability="continuous" initial="exact" start="0" description="state of the anti-alias filter F, in-phase (constant 0 when T_F = 0)"/>
+    <Float64 name="x_F_Q" valueReference="21" causality="local" variability="continuous" initial="exact" start="0" description="state of F, quadrature"/>
+    <Float64 name="x_P_I" valueReference="22" causality="local" variability="continuous" initial="exact" start="0" description="state of the post filter P, in-phase"/>
+    <Float64 name="x_P_Q" valueReference="23" causality="local" variability="continuous" initial="exact" start="0" description="state of P, quadrature"/>
+    <Float64 name="x_Pd_I" valueReference="24" causality="local" variability="continuous" initial="exact" start="0" description="state of the copy of P driven by u_d(t-L) (produces u(t-L)), in-phase"/>
+    <Float64 name="x_Pd_Q" valueReference="25" causality="local" variability="continuous" initial="exact" start="0" description="state of the delayed copy of P, quadrature"/>
+    <Float64 name="der(x_F_I)" valueReference="30" causality="local" variability="continuous" derivative="20"/>
+    <Float64 name="der(x_F_Q)" valueReference="31" causality="local" variability="continuous" derivative="21"/>
+    <Float64 name="der(x_P_I)" valueReference="32" causality="local" variability="continuous" derivative="22"/>
+    <Float64 name="der(x_P_Q)" valueReference="33" causality="local" variability="continuous" derivative="23"/>
+    <Float64 name="der(x_Pd_I)" valueReference="34" causality="local" variability="continuous" derivative="24"/>
+    <Float64 name="der(x_Pd_Q)" valueReference="35" causality="local" variability="continuous" derivative="25"/>
+
+    <Float64 name="h" valueReference="100" causality="parameter" variability="fixed" start="1" unit="s" description="sampling period; finite, &gt; 0"/>
+    <Float64 name="a1" valueReference="101" causality="parameter" variability="fixed" start="1" description="low-noise amplifier gain; finite, &gt;= 0"/>
+    <Float64 name="a2" valueReference="102" causality="parameter" variability="fixed" start="2000" description="power amplifier gain; finite, &gt;= 0"/>
+    <Float64 name="r" valueReference="103" causality="parameter" variability="fixed" start="0.15" description="attenuation of the coupling channel; finite, &gt;= 0 (alpha = a1 a2 r must be finite)"/>
+    <Float64 name="L" valueReference="104" causality="parameter" variability="fixed" start="1" unit="s" description="loop-back delay; a whole multiple of h/N, 0 &lt;= L &lt;= 64 h"/>
+    <Float64 name="f" valueReference="105" causality="parameter" variability="fixed" start="10000" unit="Hz" description="carrier frequency (enters through A_L = rotation by 2 pi f L); finite"/>
+    <Float64 name="T_P" valueReference="106" causality="parameter" variability="fixed" start="0.001" unit="s" description="time constant of the post filter P(s) = 1/(T_P s + 1) on I and Q; finite, &gt; 0"/>
+    <Float64 name="T_F" valueReference="107" causality="parameter" variability="fixed" start="0" unit="s" description="time constant of the anti-alias filter F(s) = 1/(T_F s + 1); 0 gives F = I; finite, &gt;= 0"/>
+    <Enumeration name="W" valueReference="108" declaredType="Pulse" causality="parameter" variability="fixed" start="1" description="design weight preset (the set of inputs v = W w the canceller is designed for)"/>
+    <Int32 name="N" valueReference="109" causality="parameter" variability="fixed" start="16" min="1" max="4096" description="fast-sample fast-hold lifting factor of the design; 1 &lt;= N &lt;= 4096"/>
+    <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.001" description="measurement-noise regularisation of the singular design problem; finite, &gt; 0"/>
+
+    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN when the stand-in canceller is used)"/>
+    <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
+  </ModelVariables>
+
+  <ModelStructure>
+    <Output valueReference="10" dependencies="22"/>
+    <Output valueReference="11" dependencies="23"/>
+    <Output valueReference="12" dependencies="1 20 24 25"/>
+    <Output valueReference="13" dependencies="2 21 24 25"/>
+    <Output valueReference="14" dependencies="1 22"/>
+    <Output valueReference="15" dependencies="2 23"/>
+    <Output valueReference="16"/>
+    <Output valueReference="17"/>
+    <ContinuousStateDerivative valueReference="30" dependencies="1 20 24 25"/>
+    <ContinuousStateDerivative valueReference="31" dependencies="2 21 24 25"/>
+    <ContinuousStateDerivative valueReference="32" dependencies="22"/>
+    <ContinuousStateDerivative valueReference="33" dependencies="23"/>
+    <ContinuousStateDerivative valueReference="34" dependencies="24"/>
+    <ContinuousStateDerivative valueReference="35" dependencies="25"/>
+    <InitialUnknown valueReference="10"/>
+    <InitialUnknown valueReference="11"/>
+    <InitialUnknown valueReference="12"/>
+    <InitialUnknown valueReference="13"/>
+    <InitialUnknown valueReference="14"/>
+    <InitialUnknown valueReference="15"/>
+    <InitialUnknown valueReference="16"/>
+    <InitialUnknown valueReference="17"/>
+    <InitialUnknown valueReference="30"/>
+    <InitialUnknown valueReference="31"/>
+    <InitialUnknown valueReference="32"/>
+    <InitialUnknown valueReference="33"/>
+    <InitialUnknown valueReference="34"/>
+    <InitialUnknown valueReference="35"/>
+    <InitialUnknown valueReference="120"/>
+    <InitialUnknown valueReference="121"/>
+  </ModelStructure>
+</fmiModelDescription>
