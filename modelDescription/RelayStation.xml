@@ -84,8 +84,8 @@
     <Output valueReference="13" dependencies="2 21 24 25"/>
     <Output valueReference="14" dependencies="1 22"/>
     <Output valueReference="15" dependencies="2 23"/>
-    <Output valueReference="16"/>
-    <Output valueReference="17"/>
+    <Output valueReference="16" dependencies=""/>
+    <Output valueReference="17" dependencies=""/>
     <ContinuousStateDerivative valueReference="30" dependencies="1 20 24 25"/>
     <ContinuousStateDerivative valueReference="31" dependencies="2 21 24 25"/>
     <ContinuousStateDerivative valueReference="32" dependencies="22"/>

@@ -73,10 +73,13 @@ impl Model for Station {
         Ok(())
     }
 
-    fn compute(&mut self, s: &mut Store, t: f64) {
+    fn compute(&mut self, s: &mut Store, _t: f64) {
         let Some(l) = &self.lp else { return };
         let v = self.v(s);
-        let (ys, ud) = if (self.vrs.clock.is_none() && l.sample_due(t)) || self.clock_active(s) { l.preview(v) } else { (l.ys, l.ud) };
+        // ud is the held value driving P; a sample due at t is taken by the next fmi3DoStep (or
+        // fmi3UpdateDiscreteStates) with the input set for it. Clocked: while the clock is active
+        // the clocked variables show the sample being taken.
+        let (ys, ud) = if self.clock_active(s) { l.preview(v) } else { (l.ys, l.ud) };
         let u = l.analog.u(&l.x);
         let y = l.analog.y(&l.x, &l.w(v));
         let vr = self.vrs;

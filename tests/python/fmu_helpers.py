@@ -1,0 +1,167 @@
+"""Helpers for the FMU tests: where the FMUs are, an OFDM-like input, an independent exact
+reference simulation of the relay loop (numpy/scipy, written separately from the Rust engine),
+and small masters on FMPy's low-level API."""
+
+import os
+import shutil
+import tempfile
+
+import numpy as np
+from scipy.linalg import expm
+
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def fmu_dir():
+    if os.environ.get("SDRELAY_FMU_DIR"):
+        return os.environ["SDRELAY_FMU_DIR"]
+    target = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+    return os.path.join(target, "fmu")
+
+
+def fmu_path(name):
+    return os.path.join(fmu_dir(), name + ".fmu")
+
+
+class Unpacked:
+    """One extracted FMU and its model description; instances share the extraction."""
+
+    def __init__(self, name):
+        self.name = name
+        self.dir = extract(fmu_path(name), tempfile.mkdtemp(prefix="sdrelay-" + name + "-"))
+        self.md = read_model_description(self.dir)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+
+    def slave(self, instance_name="inst", **inst_kw):
+        f = FMU3Slave(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        return f
+
+    def model(self, instance_name="inst"):
+        return FMU3Model(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=instance_name)
+
+    def cleanup(self):
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+class LogSink:
+    """A logger callback that keeps the messages."""
+
+    def __init__(self):
+        self.messages = []
+
+    def __call__(self, env, status, category, message):
+        self.messages.append((status, category.decode() if category else None, message.decode()))
+
+    def text(self):
+        return "\n".join(m[2] for m in self.messages)
+
+
+def ofdm_signal(n_blocks=2, n_carriers=64, cp=16, symbol_period=2.0, dt=0.25, seed=1):
+    """OFDM-like baseband: random BPSK on 64 subcarriers, IFFT, cyclic prefix, each sample held
+    for one symbol period (square pulse). Returns times (step starts) and v as (K, 2)."""
+    rng = np.random.default_rng(seed)
+    samples = []
+    for _ in range(n_blocks):
+        data = rng.choice([-1.0, 1.0], size=n_carriers)
+        x = np.fft.ifft(data) * np.sqrt(n_carriers)
+        samples.append(np.concatenate([x[-cp:], x]))
+    s = np.concatenate(samples)
+    per = int(round(symbol_period / dt))
+    v = np.repeat(np.stack([s.real, s.imag], axis=1), per, axis=0)
+    t = np.arange(len(v)) * dt
+    return t, v
+
+
+def rotation(f, L):
+    fl = f * L
+    ph = 2 * np.pi * (fl - round(fl))
+    c, s = np.cos(ph), np.sin(ph)
+    return np.array([[c, s], [-s, c]])
+
+
+PRESET = dict(h=1.0, a1=1.0, a2=2000.0, r=0.15, L=1.0, f=10000.0, T_P=0.001, T_F=0.0)
+
+
+def reference(v, dt, **kw):
+    """Exact closed-loop response to v held on [k dt, (k+1) dt), with the canceller the FMUs use
+    until the design core lands (internal model, Q = I: u_d[n] = (F v)(n h)). h/dt and L/dt must
+    be integers. Returns a dict of arrays at t_{k+1} (k = 0..K-1), evaluated with the input v_k
+    held (as FMPy records after each fmi3DoStep): u, y, z, ud."""
+    p = dict(PRESET)
+    p.update(kw)
+    h, L, TP, TF = p["h"], p["L"], p["T_P"], p["T_F"]
+    m = int(round(h / dt))
+    ql = int(round(L / dt))
+    assert abs(m * dt - h) < 1e-12 and abs(ql * dt - L) < 1e-12
+    G = p["a1"] * p["a2"] * p["r"] * rotation(p["f"], L)
+    I2 = np.eye(2)
+    Z = np.zeros((2, 2))
+    # states: xF (F on v + G u(t-L)), xP, xPd, xFv (F on v alone: what the ideal canceller sends)
+    # inputs: v, ud, udel
+    if TF > 0:
+        AF, BF, CF, DF = -I2 / TF, I2 / TF, I2, Z
+    else:
+        AF, BF, CF, DF = Z, Z, Z, I2
+    AP, BP = -I2 / TP, I2 / TP
+    A = np.block([[AF, Z, BF @ G, Z], [Z, AP, Z, Z], [Z, Z, AP, Z], [Z, Z, Z, AF]])
+    B = np.block([[BF, Z, Z], [Z, BP, Z], [Z, Z, BP], [BF, Z, Z]])
+    n, nu = A.shape[0], B.shape[1]
+    E = expm(np.block([[A, B], [np.zeros((nu, n + nu))]]) * dt)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    x = np.zeros(n)
+    ud = np.zeros(2)
+    held = []
+    out = {k: np.zeros((len(v), 2)) for k in ("u", "y", "z", "ud")}
+    for k in range(len(v)):
+        vk = v[k]
+        if k % m == 0:
+            ud = CF @ x[6:8] + DF @ vk
+        held.append(ud)
+        udel = held[k - ql] if k >= ql else np.zeros(2)
+        x = Phi @ x + Gam @ np.concatenate([vk, ud, udel])
+        u = x[2:4]
+        y = CF @ x[0:2] + DF @ (vk + G @ x[4:6])
+        out["u"][k], out["y"][k], out["z"][k], out["ud"][k] = u, y, vk - u, ud
+    return out
+
+
+def run_cs(unp, v, dt, params=None, names=("u", "y", "z", "ud"), instance_name="cs", logger=None, event_mode=False, t0=0.0):
+    """A plain Co-Simulation master: set v, doStep, record outputs at the end of each step."""
+    f = unp.slave(instance_name)
+    f.instantiate(loggingOn=False, logMessage=logger, eventModeUsed=event_mode)
+    try:
+        set_params(f, unp, params or {})
+        f.enterInitializationMode(startTime=t0)
+        f.exitInitializationMode()
+        res = record_cs(f, unp, v, dt, names, t0)
+        f.terminate()
+    finally:
+        f.freeInstance()
+    return res
+
+
+def set_params(f, unp, params):
+    for k, val in params.items():
+        vr = [unp.vr[k]]
+        var = next(x for x in unp.md.modelVariables if x.name == k)
+        if var.type == "Int32":
+            f.setInt32(vr, [int(val)])
+        elif var.type == "Enumeration":
+            f.setInt64(vr, [int(val)])
+        else:
+            f.setFloat64(vr, [float(val)])
+
+
+def record_cs(f, unp, v, dt, names, t0=0.0, k0=0):
+    out = {k: np.zeros((len(v), 2)) for k in names}
+    vin = [unp.vr["v_I"], unp.vr["v_Q"]]
+    for k in range(len(v)):
+        t = t0 + (k0 + k) * dt
+        f.setFloat64(vin, list(v[k]))
+        f.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+        for name in names:
+            out[name][k] = f.getFloat64([unp.vr[name + "_I"], unp.vr[name + "_Q"]])
+    return out

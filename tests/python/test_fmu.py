@@ -1,0 +1,376 @@
+"""FMPy 0.3.32 checks of the four FMUs (build them first: `cargo run --release -- fmu`)."""
+
+import ctypes
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from fmu_helpers import PRESET, LogSink, Unpacked, fmu_path, ofdm_signal, record_cs, reference, run_cs, set_params
+
+NAMES = ["RelayStation", "RelayStationClocked", "Canceller", "RelayPlant"]
+DT = 0.25
+# Co-Simulation integrates the same LTI system exactly: agreement to rounding. The signals are
+# O(1) and the canceller subtracts the loop-back alpha = 300 times larger, so allow ~1e3 ulps of that.
+CS_TOL = 1e-10
+
+
+def close(a, b, tol=CS_TOL):
+    """max |a - b| <= tol relative to the size of the signal (y carries the loop-back, O(alpha))."""
+    return np.max(np.abs(a - b)) <= tol * max(1.0, np.max(np.abs(b)))
+
+
+@pytest.fixture(scope="module")
+def units():
+    u = {n: Unpacked(n) for n in NAMES}
+    yield u
+    for x in u.values():
+        x.cleanup()
+
+
+@pytest.fixture(scope="module")
+def ofdm():
+    return ofdm_signal(n_blocks=2, dt=DT)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_validate_fmu_finds_no_problem(name):
+    assert validate_fmu(fmu_path(name)) == []
+
+
+def test_cs_matches_exact_reference_on_ofdm(units, ofdm):
+    t, v = ofdm
+    got = run_cs(units["RelayStation"], v, DT)
+    ref = reference(v, DT)
+    for k in ("u", "y", "z", "ud"):
+        assert close(got[k], ref[k]), k
+    # the relay forwards v: the error is the hold + P lag, well below the signal
+    assert np.sqrt(np.mean(got["z"] ** 2)) < np.sqrt(np.mean(v**2))
+
+
+def test_cs_rotation_fractional_delay_and_dynamic_anti_alias(units, ofdm):
+    t, v = ofdm
+    params = dict(f=0.3, L=1.25, T_F=0.05, a2=500.0)
+    got = run_cs(units["RelayStation"], v[:400], DT, params)
+    ref = reference(v[:400], DT, **params)
+    for k in ("u", "y", "z", "ud"):
+        assert close(got[k], ref[k]), k
+
+
+def test_cs_unaligned_steps_are_exact(units):
+    # v constant: every event lies inside the steps of 0.3 (h = 1, L = 1 are not on that grid)
+    n = 200
+    v = np.tile([1.0, -0.5], (3 * n, 1))
+    fine = reference(v, 0.1)
+    got = run_cs(units["RelayStation"], v[:n], 0.3)
+    for k in ("u", "y", "ud"):
+        assert close(got[k], fine[k][2::3][:n]), k
+
+
+def _step_input(t, v, dt):
+    # a table FMPy applies as steps: every value from its time until the next
+    tt = np.repeat(t, 2)[1:]
+    vv = np.repeat(v, 2, axis=0)[:-1]
+    tt = np.append(tt, t[-1] + dt)
+    vv = np.vstack([vv, v[-1]])
+    sig = np.zeros(len(tt), dtype=[("time", float), ("v_I", float), ("v_Q", float)])
+    sig["time"], sig["v_I"], sig["v_Q"] = tt, vv[:, 0], vv[:, 1]
+    return sig
+
+
+def test_simulate_fmu_cs_matches_reference(ofdm):
+    t, v = ofdm
+    v = v[:320]
+    t = t[:320]
+    res = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, output=["u_I", "u_Q", "ud_I", "ud_Q"])
+    ref = reference(v, DT)
+    u = np.stack([res["u_I"], res["u_Q"]], axis=1)[1:]
+    assert u.shape == ref["u"].shape
+    assert np.max(np.abs(u - ref["u"])) < CS_TOL
+
+
+def test_simulate_fmu_me_cvode_matches_reference(ofdm):
+    t, v = ofdm
+    v = v[:320]
+    t = t[:320]
+    res = simulate_fmu(
+        fmu_path("RelayStation"), fmi_type="ModelExchange", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, relative_tolerance=1e-9, output=["u_I", "u_Q", "y_I", "y_Q", "ud_I", "ud_Q"]
+    )
+    ref = reference(v, DT)
+    times = res["time"]
+    # FMPy records an event time twice (before and after the event): u is continuous, u_d is
+    # compared before the sample (the value held over the step that ends there)
+    keep = [np.where(np.isclose(times, (k + 1) * DT))[0][0] for k in range(len(v))]
+    u = np.stack([res["u_I"][keep], res["u_Q"][keep]], axis=1)
+    ud = np.stack([res["ud_I"][keep], res["ud_Q"][keep]], axis=1)
+    # CVode with rtol 1e-9: the continuous states to ~1e-7; u_d is computed at exact time events
+    assert np.max(np.abs(u - ref["u"])) < 1e-6
+    assert np.max(np.abs(ud - ref["ud"])) < 1e-6
+
+
+def run_clocked_cs(unp, v, dt, params=None):
+    """A Co-Simulation master that follows the clock protocol: at t0 + k h it enters Event Mode,
+    sets v, activates `sample`, reads the clocked y_d and u_d, calls fmi3UpdateDiscreteStates
+    (which deactivates the clock) and returns to Step Mode."""
+    f = unp.slave("clocked")
+    f.instantiate(eventModeUsed=True)
+    vr = unp.vr
+    h = 1.0
+    m = int(round(h / dt))
+    out = {k: np.zeros((len(v), 2)) for k in ("u", "y", "ud", "ys")}
+    try:
+        set_params(f, unp, params or {})
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()  # -> Event Mode
+        intervals = (ctypes.c_double * 1)()
+        qual = (ctypes.c_int * 1)()
+        f.fmi3GetIntervalDecimal(f.component, (ctypes.c_uint32 * 1)(vr["sample"]), 1, intervals, qual)
+        assert intervals[0] == h and qual[0] == 1  # fmi3IntervalUnchanged (constant clock)
+        in_event = True
+        held = (np.zeros(2), np.zeros(2))
+        for k in range(len(v)):
+            t = k * dt
+            if k % m == 0:
+                if not in_event:
+                    f.enterEventMode()
+                f.setFloat64([vr["v_I"], vr["v_Q"]], list(v[k]))
+                f.setClock([vr["sample"]], [True])
+                assert f.getClock([vr["sample"]]) == [True]
+                ys = np.array(f.getFloat64([vr["ys_I"], vr["ys_Q"]]))
+                ud = np.array(f.getFloat64([vr["ud_I"], vr["ud_Q"]]))
+                held = (ys, ud)
+                need, term, _, _, _, _ = f.updateDiscreteStates()
+                assert not need and not term
+                assert f.getClock([vr["sample"]]) == [False]
+                f.enterStepMode()
+                in_event = False
+            else:
+                f.setFloat64([vr["v_I"], vr["v_Q"]], list(v[k]))
+            f.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+            out["u"][k] = f.getFloat64([vr["u_I"], vr["u_Q"]])
+            out["y"][k] = f.getFloat64([vr["y_I"], vr["y_Q"]])
+            out["ys"][k], out["ud"][k] = held
+        f.terminate()
+    finally:
+        f.freeInstance()
+    return out
+
+
+def test_clocked_cs_follows_clock_protocol_and_matches(units, ofdm):
+    t, v = ofdm
+    v = v[:400]
+    got = run_clocked_cs(units["RelayStationClocked"], v, DT)
+    ref = reference(v, DT)
+    for k in ("u", "y", "ud"):
+        assert close(got[k], ref[k]), k
+    # with F = I the sample is v plus the loop-back, and u_d = v(nh)
+    assert np.max(np.abs(got["ud"][::4] - v[::4])) < CS_TOL
+
+
+def test_clocked_me_master_matches(units, ofdm):
+    """Model Exchange of RelayStationClocked: the master integrates the continuous states
+    between events (scipy), ticks the clock at t0 + k h and handles the time events that the
+    FMU announces (the delayed hold switches)."""
+    from scipy.integrate import solve_ivp
+
+    unp = units["RelayStationClocked"]
+    vr = unp.vr
+    t_, v = ofdm
+    n_per = 80  # 20 periods
+    v = v[:n_per]
+    f = unp.model("me")
+    f.instantiate()
+    nx = 6
+    x = (ctypes.c_double * nx)()
+    dx = (ctypes.c_double * nx)()
+    try:
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()
+        t = 0.0
+        next_tick = 0.0
+        u_out = []
+        t_end = n_per * DT
+        while t < t_end - 1e-12:
+            k = min(int(np.floor(t / DT + 1e-9)), n_per - 1)
+            f.setFloat64([vr["v_I"], vr["v_Q"]], list(v[k]))
+            if abs(t - next_tick) < 1e-9:
+                f.setClock([vr["sample"]], [True])
+            _, _, _, _, defined, te = f.updateDiscreteStates()
+            if abs(t - next_tick) < 1e-9:
+                next_tick += 1.0
+            f.enterContinuousTimeMode()
+            t_next = min(next_tick, (k + 1) * DT, te if defined else np.inf, t_end)
+            f.getContinuousStates(x, nx)
+
+            def rhs(tt, xx):
+                f.setTime(tt)
+                f.setContinuousStates((ctypes.c_double * nx)(*xx), nx)
+                f.getContinuousStateDerivatives(dx, nx)
+                return np.array(dx[:])
+
+            sol = solve_ivp(rhs, (t, t_next), np.array(x[:]), method="LSODA", rtol=1e-11, atol=1e-13)
+            f.setTime(t_next)
+            f.setContinuousStates((ctypes.c_double * nx)(*sol.y[:, -1]), nx)
+            t = t_next
+            if abs(t / DT - round(t / DT)) < 1e-9:
+                u_out.append(f.getFloat64([vr["u_I"], vr["u_Q"]]))
+            f.enterEventMode()
+        f.terminate()
+    finally:
+        f.freeInstance()
+    ref = reference(v, DT)
+    assert np.max(np.abs(np.array(u_out) - ref["u"])) < 1e-6
+
+
+def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
+    t, v = ofdm
+    v = v[:400]
+    c, p = units["Canceller"], units["RelayPlant"]
+    fc, fp = c.slave("canceller"), p.slave("plant")
+    fc.instantiate()
+    fp.instantiate()
+    out = np.zeros((len(v), 2))
+    try:
+        for f in (fc, fp):
+            f.enterInitializationMode(startTime=0.0)
+            f.exitInitializationMode()
+        for k in range(len(v)):
+            tk = k * DT
+            fp.setFloat64([p.vr["v_I"], p.vr["v_Q"]], list(v[k]))
+            fc.setFloat64([c.vr["y_I"], c.vr["y_Q"]], fp.getFloat64([p.vr["y_I"], p.vr["y_Q"]]))
+            fp.setFloat64([p.vr["ud_I"], p.vr["ud_Q"]], fc.getFloat64([c.vr["ud_I"], c.vr["ud_Q"]]))
+            fc.doStep(currentCommunicationPoint=tk, communicationStepSize=DT)
+            fp.doStep(currentCommunicationPoint=tk, communicationStepSize=DT)
+            out[k] = fp.getFloat64([p.vr["u_I"], p.vr["u_Q"]])
+    finally:
+        fc.freeInstance()
+        fp.freeInstance()
+    whole = run_cs(units["RelayStation"], v, DT)
+    assert np.max(np.abs(out - whole["u"])) < CS_TOL
+
+
+def test_fmu_state_round_trips_are_exact(units, ofdm):
+    t, v = ofdm
+    unp = units["RelayStation"]
+    f = unp.slave("a")
+    f.instantiate()
+    g = unp.slave("b")
+    g.instantiate()
+    try:
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        record_cs(f, unp, v[:40], DT, ["u"])
+        s = f.getFMUState()
+        blob = f.serializeFMUState(s)
+        cont = record_cs(f, unp, v[40:120], DT, ["u", "y", "ud"], k0=40)
+        # back to the snapshot in the same instance
+        f.setFMUState(s)
+        again = record_cs(f, unp, v[40:120], DT, ["u", "y", "ud"], k0=40)
+        # and from the serialized bytes into a fresh instance
+        s2 = g.deserializeFMUState(blob)
+        g.setFMUState(s2)
+        other = record_cs(g, unp, v[40:120], DT, ["u", "y", "ud"], k0=40)
+        for k in ("u", "y", "ud"):
+            assert np.array_equal(cont[k], again[k]), k
+            assert np.array_equal(cont[k], other[k]), k
+        assert g.serializeFMUState(s2) == blob
+        f.freeFMUState(s)
+        g.freeFMUState(s2)
+    finally:
+        f.freeInstance()
+        g.freeInstance()
+
+
+def test_instances_do_not_interfere(units, ofdm):
+    t, v = ofdm
+    v = v[:200]
+    unp = units["RelayStation"]
+    alone_a = run_cs(unp, v, DT, dict(a2=1000.0))
+    alone_b = run_cs(unp, -0.5 * v, DT, dict(f=0.2, L=2.0))
+    fa, fb = unp.slave("A"), unp.slave("B")
+    fa.instantiate()
+    fb.instantiate()
+    try:
+        set_params(fa, unp, dict(a2=1000.0))
+        set_params(fb, unp, dict(f=0.2, L=2.0))
+        for f in (fa, fb):
+            f.enterInitializationMode()
+            f.exitInitializationMode()
+        ua, ub = [], []
+        for k in range(len(v)):
+            ra = record_cs(fa, unp, v[k : k + 1], DT, ["u"], k0=k)
+            rb = record_cs(fb, unp, -0.5 * v[k : k + 1], DT, ["u"], k0=k)
+            ua.append(ra["u"][0])
+            ub.append(rb["u"][0])
+    finally:
+        fa.freeInstance()
+        fb.freeInstance()
+    assert np.array_equal(np.array(ua), alone_a["u"])
+    assert np.array_equal(np.array(ub), alone_b["u"])
+
+
+@pytest.mark.parametrize(
+    "params, name, needle",
+    [
+        (dict(a2=float("nan")), "a2", "NaN"),
+        (dict(L=0.3), "L", "0.3125"),
+        (dict(h=-1.0), "h", "> 0"),
+        (dict(T_P=0.0), "T_P", "> 0"),
+        (dict(eps=float("inf")), "eps", "finite"),
+        (dict(r=-0.1), "r", ">= 0"),
+        (dict(L=100.0), "L", "at most"),
+    ],
+)
+def test_bad_parameter_gives_error_and_log(units, params, name, needle):
+    unp = units["RelayStation"]
+    log = LogSink()
+    f = unp.slave("bad")
+    f.instantiate(logMessage=log)
+    try:
+        set_params(f, unp, params)
+        f.enterInitializationMode()
+        with pytest.raises(FMICallException) as e:
+            f.exitInitializationMode()
+        assert e.value.status == 3
+        text = log.text()
+        assert f"`{name}`" in text and needle in text, text
+    finally:
+        f.freeInstance()
+    # the process survives and a good instance still works
+    ok = run_cs(unp, np.ones((8, 2)), DT)
+    assert np.all(np.isfinite(ok["u"]))
+
+
+def test_out_of_range_enumeration_and_integer_are_refused(units):
+    unp = units["RelayStation"]
+    log = LogSink()
+    f = unp.slave("range")
+    f.instantiate(logMessage=log)
+    try:
+        with pytest.raises(FMICallException):
+            f.setInt32([unp.vr["N"]], [0])
+        assert "minimum" in log.text()
+        f.reset()
+        with pytest.raises(FMICallException):
+            f.setInt64([unp.vr["W"]], [7])
+        assert "square" in log.text()
+    finally:
+        f.freeInstance()
+
+
+def test_nan_input_gives_error(units):
+    unp = units["RelayStation"]
+    log = LogSink()
+    f = unp.slave("naninput")
+    f.instantiate(logMessage=log)
+    try:
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        f.setFloat64([unp.vr["v_I"]], [float("nan")])
+        with pytest.raises(FMICallException):
+            f.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+        assert "v_I" in log.text()
+    finally:
+        f.freeInstance()
