@@ -5,3 +5,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup-env.sh
 cargo test --release
+# FMUs: build target/fmu/*.fmu, then check them with FMPy
+cargo run --release -q -- fmu
+(cd tests/python && "$VENV/bin/python" -m pytest -q test_fmu.py)
