@@ -49,7 +49,8 @@ unsafe fn memcheck(n: usize) {
     for it in 0..n {
         // RelayStation in CS and ME
         let p = cs(rs::SPEC.instantiation_token, false);
-        ok(fmi3SetFloat64(p, &rs::A2, 1, &(1000.0 + it as f64), 1), "set a2");
+        // a few parameter sets: the designs are cached per process after the first of each
+        ok(fmi3SetFloat64(p, &rs::A2, 1, &(1000.0 + (it % 4) as f64 * 250.0), 1), "set a2");
         ok(fmi3EnterInitializationMode(p, 0, 0.0, 0.0, 0, 0.0), "enter init");
         ok(fmi3ExitInitializationMode(p), "exit init");
         for k in 0..40 {
@@ -162,9 +163,10 @@ unsafe fn bench() {
 }
 
 unsafe fn long(periods: usize) {
-    // dt = h: u_d[n] = v(n h) (the stand-in canceller cancels the loop-back exactly), so
+    // dt = h with the ideal canceller: u_d[n] = v(n h) (the loop-back is cancelled exactly), so
     // x_P[n+1] = e x_P[n] + (1 - e) v(n h) with e = exp(-h/T_P) is the exact recursion of u
     let p = cs(rs::SPEC.instantiation_token, false);
+    ok(fmi3SetInt64(p, &rs::CANCELLER, 1, &2, 1), "canceller = ideal");
     ok(fmi3EnterInitializationMode(p, 0, 0.0, 0.0, 0, 0.0), "init");
     ok(fmi3ExitInitializationMode(p), "exit");
     let e = (-1.0f64 / 0.001).exp();

@@ -21,6 +21,10 @@
       <Item name="square" value="1" description="square pulse, design weight W(s) = 1/(2s+1)"/>
       <Item name="rrc" value="2" description="root-raised-cosine pulse, design weight W(s) = 1/(2s+1)^4"/>
     </EnumerationType>
+    <EnumerationType name="CancellerKind">
+      <Item name="hinf" value="1" description="the sampled-data H-infinity canceller synthesised by the design core (FSFH, N, eps), verified gamma"/>
+      <Item name="ideal" value="2" description="the ideal internal-model canceller Q = I: cancels the sampled loop-back exactly, u_d[n] = (F v)(n h); gamma not computed (NaN)"/>
+    </EnumerationType>
   </TypeDefinitions>
 
   <LogCategories>
@@ -71,9 +75,10 @@
     <Float64 name="T_F" valueReference="107" causality="parameter" variability="fixed" start="0" unit="s" description="time constant of the anti-alias filter F(s) = 1/(T_F s + 1); 0 gives F = I; finite, &gt;= 0"/>
     <Enumeration name="W" valueReference="108" declaredType="Pulse" causality="parameter" variability="fixed" start="1" description="design weight preset (the set of inputs v = W w the canceller is designed for)"/>
     <Int32 name="N" valueReference="109" causality="parameter" variability="fixed" start="16" min="1" max="4096" description="fast-sample fast-hold lifting factor of the design; 1 &lt;= N &lt;= 4096"/>
-    <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.001" description="measurement-noise regularisation of the singular design problem; finite, &gt; 0"/>
+    <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.0001" description="measurement-noise regularisation of the singular design problem; 0 &lt; eps &lt;= 1"/>
+    <Enumeration name="canceller" valueReference="111" declaredType="CancellerKind" causality="parameter" variability="fixed" start="1" description="which canceller to run: 1 = hinf (designed), 2 = ideal (Q = I)"/>
 
-    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN when the stand-in canceller is used)"/>
+    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
   </ModelVariables>
 

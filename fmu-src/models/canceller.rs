@@ -11,7 +11,7 @@ use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
 
-static PARAMS: ParamVrs = ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS) };
+static PARAMS: ParamVrs = ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS), kind: Some(md::CANCELLER) };
 
 #[derive(Clone, Default)]
 pub struct CancellerModel {

@@ -10,7 +10,7 @@ use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
 
-static PARAMS: ParamVrs = ParamVrs { h: None, a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: None, n: None, eps: None };
+static PARAMS: ParamVrs = ParamVrs { h: None, a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: None, n: None, eps: None, kind: None };
 
 #[derive(Clone, Default)]
 pub struct Plant {

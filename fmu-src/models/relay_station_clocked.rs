@@ -15,7 +15,7 @@ pub static VRS: StationVrs = StationVrs {
     ys: Some([md::YS_I, md::YS_Q]),
     states: [md::X_F_I, md::X_F_Q, md::X_P_I, md::X_P_Q, md::X_PD_I, md::X_PD_Q],
     derivatives: [md::DER_X_F_I, md::DER_X_F_Q, md::DER_X_P_I, md::DER_X_P_Q, md::DER_X_PD_I, md::DER_X_PD_Q],
-    params: ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS) },
+    params: ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS), kind: Some(md::CANCELLER) },
     gamma: md::GAMMA,
     order: md::CANCELLER_ORDER,
     clock: Some(md::SAMPLE),

@@ -1,9 +1,11 @@
 //! From the FMU parameters to the relay model and its canceller.
 //!
-//! `synthesize` is the seam to the design core: it must return a canceller in internal-model
-//! form (Q stable, G22 the exact sampled model u_d -> y_d) and the verified gamma. Until
-//! `sdrelay::design` is merged it returns the stand-in Q = I (perfect loop-back cancellation of
-//! the sampled signal, u_d[n] = (F v)(n h)) with gamma = NaN.
+//! `synthesize` calls the design core (`sdrelay::design::design`) and runs its canceller in
+//! internal-model form (Q stable, G22 the sampled model u_d -> y_d), with the verified gamma.
+//! `canceller = ideal` runs Q = I on the exact G22 computed here (perfect cancellation of the
+//! sampled loop-back, u_d[n] = (F v)(n h)), the reference the FMPy tests check exactly.
+//! Designs are cached per process by the bits of their parameters: instances with the same
+//! parameters share one synthesis.
 
 use super::engine::{Canceller, DSys};
 use crate::error::{Error, Result};
@@ -26,6 +28,7 @@ pub struct ParamVrs {
     pub w: Option<u32>,
     pub n: Option<u32>,
     pub eps: Option<u32>,
+    pub kind: Option<u32>,
 }
 
 pub struct LoopParams {
@@ -33,6 +36,8 @@ pub struct LoopParams {
     pub pulse: Pulse,
     pub n: usize,
     pub eps: f64,
+    /// run the ideal canceller Q = I instead of the design
+    pub ideal: bool,
 }
 
 fn positive(x: f64, name: &str) -> Result<()> {
@@ -71,9 +76,14 @@ pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
         Some(k) => return Err(Error::param("N", format!("must be in 1..={}, got {k}", crate::plant::MAX_LIFTING))),
     };
     let eps = v.eps.map_or(0.0, |e| s.get(e));
-    if v.eps.is_some() {
-        positive(eps, "eps")?;
+    if v.eps.is_some() && !(eps.is_finite() && eps > 0.0 && eps <= 1.0) {
+        return Err(Error::param("eps", format!("must be in (0, 1], got {eps}")));
     }
+    let ideal = match v.kind.map(|k| s.get(k) as i64) {
+        None | Some(1) => false,
+        Some(2) => true,
+        Some(k) => return Err(Error::param("canceller", format!("must be 1 (hinf) or 2 (ideal), got {k}"))),
+    };
     if h_given {
         p.validate(n)?;
     } else {
@@ -85,7 +95,7 @@ pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
         q.h = if p.l > 0.0 { p.l } else { 1.0 };
         q.validate(1)?;
     }
-    Ok(LoopParams { p, pulse, n, eps })
+    Ok(LoopParams { p, pulse, n, eps, ideal })
 }
 
 pub struct Synthesis {
@@ -97,11 +107,49 @@ pub struct Synthesis {
 
 /// The canceller for these parameters (see the module comment).
 pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
-    let g22 = g22_exact(&lp.p, lp.n)?;
-    let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
-    let canceller = Canceller::new(DSys::from_dss(&q), DSys::from_dss(&g22)).map_err(|e| Error::numerical(e))?;
-    let _ = (lp.pulse, lp.eps);
-    Ok(Synthesis { canceller, gamma: f64::NAN, method: "stand-in Q = I (design core not merged yet)" })
+    if lp.ideal {
+        let g22 = g22_exact(&lp.p, lp.n)?;
+        let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
+        let canceller = Canceller::new(DSys::from_dss(&q), DSys::from_dss(&g22)).map_err(|e| Error::numerical(e))?;
+        return Ok(Synthesis { canceller, gamma: f64::NAN, method: "ideal internal model Q = I" });
+    }
+    let key = cache_key(lp);
+    if let Some((c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+        return Ok(Synthesis { canceller: c.clone(), gamma: *g, method: "design core (cached)" });
+    }
+    let opts = crate::design::DesignOptions { n: lp.n, eps: lp.eps, fine_n: 0, ..Default::default() };
+    let d = crate::design::design(&lp.p, &opts)?;
+    let im = &d.internal_model;
+    for (sys, name) in [(&im.q, "Q"), (&im.g22, "G22")] {
+        if sys.inputs() != 2 || sys.outputs() != 2 {
+            return Err(Error::numerical(format!("the design's {name} is {}x{}, expected 2x2", sys.outputs(), sys.inputs())));
+        }
+    }
+    let canceller = Canceller::new(DSys::from_dss(&im.q), DSys::from_dss(&im.g22)).map_err(|e| Error::numerical(e))?;
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if cache.len() >= 64 {
+        cache.clear();
+    }
+    cache.insert(key, (canceller.clone(), d.gamma));
+    Ok(Synthesis { canceller, gamma: d.gamma, method: "design core" })
+}
+
+static CACHE: std::sync::LazyLock<std::sync::Mutex<std::collections::HashMap<Vec<u64>, (Canceller, f64)>>> = std::sync::LazyLock::new(Default::default);
+
+fn cache_key(lp: &LoopParams) -> Vec<u64> {
+    let p = &lp.p;
+    let mut k: Vec<u64> = [p.h, p.f, p.r, p.l, p.a1, p.a2, lp.eps].iter().map(|x| x.to_bits()).collect();
+    k.push(lp.n as u64);
+    k.push(lp.pulse as u64);
+    for m in [&p.post.a, &p.post.b, &p.post.c, &p.post.d, &p.anti_alias.a, &p.anti_alias.b, &p.anti_alias.c, &p.anti_alias.d] {
+        k.push(m.nrows() as u64);
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                k.push(m[(i, j)].to_bits());
+            }
+        }
+    }
+    k
 }
 
 /// The exact sampled model u_d -> y_d of the loop-back path (v = 0): the analog states that

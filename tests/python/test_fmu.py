@@ -15,6 +15,9 @@ DT = 0.25
 # Co-Simulation integrates the same LTI system exactly: agreement to rounding. The signals are
 # O(1) and the canceller subtracts the loop-back alpha = 300 times larger, so allow ~1e3 ulps of that.
 CS_TOL = 1e-10
+# the canceller the exact reference models (Q = I); the designed one is checked against the FMU's
+# own other modes and halves below
+IDEAL = dict(canceller=2)
 
 
 def close(a, b, tol=CS_TOL):
@@ -42,7 +45,7 @@ def test_validate_fmu_finds_no_problem(name):
 
 def test_cs_matches_exact_reference_on_ofdm(units, ofdm):
     t, v = ofdm
-    got = run_cs(units["RelayStation"], v, DT)
+    got = run_cs(units["RelayStation"], v, DT, IDEAL)
     ref = reference(v, DT)
     for k in ("u", "y", "z", "ud"):
         assert close(got[k], ref[k]), k
@@ -53,7 +56,7 @@ def test_cs_matches_exact_reference_on_ofdm(units, ofdm):
 def test_cs_rotation_fractional_delay_and_dynamic_anti_alias(units, ofdm):
     t, v = ofdm
     params = dict(f=0.3, L=1.25, T_F=0.05, a2=500.0)
-    got = run_cs(units["RelayStation"], v[:400], DT, params)
+    got = run_cs(units["RelayStation"], v[:400], DT, dict(params, **IDEAL))
     ref = reference(v[:400], DT, **params)
     for k in ("u", "y", "z", "ud"):
         assert close(got[k], ref[k]), k
@@ -64,7 +67,7 @@ def test_cs_unaligned_steps_are_exact(units):
     n = 200
     v = np.tile([1.0, -0.5], (3 * n, 1))
     fine = reference(v, 0.1)
-    got = run_cs(units["RelayStation"], v[:n], 0.3)
+    got = run_cs(units["RelayStation"], v[:n], 0.3, IDEAL)
     for k in ("u", "y", "ud"):
         assert close(got[k], fine[k][2::3][:n]), k
 
@@ -84,7 +87,7 @@ def test_simulate_fmu_cs_matches_reference(ofdm):
     t, v = ofdm
     v = v[:320]
     t = t[:320]
-    res = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, output=["u_I", "u_Q", "ud_I", "ud_Q"])
+    res = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, start_values=IDEAL, output=["u_I", "u_Q", "ud_I", "ud_Q"])
     ref = reference(v, DT)
     u = np.stack([res["u_I"], res["u_Q"]], axis=1)[1:]
     assert u.shape == ref["u"].shape
@@ -96,7 +99,7 @@ def test_simulate_fmu_me_cvode_matches_reference(ofdm):
     v = v[:320]
     t = t[:320]
     res = simulate_fmu(
-        fmu_path("RelayStation"), fmi_type="ModelExchange", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, relative_tolerance=1e-9, output=["u_I", "u_Q", "y_I", "y_Q", "ud_I", "ud_Q"]
+        fmu_path("RelayStation"), fmi_type="ModelExchange", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, relative_tolerance=1e-9, start_values=IDEAL, output=["u_I", "u_Q", "y_I", "y_Q", "ud_I", "ud_Q"]
     )
     ref = reference(v, DT)
     times = res["time"]
@@ -161,7 +164,7 @@ def run_clocked_cs(unp, v, dt, params=None):
 def test_clocked_cs_follows_clock_protocol_and_matches(units, ofdm):
     t, v = ofdm
     v = v[:400]
-    got = run_clocked_cs(units["RelayStationClocked"], v, DT)
+    got = run_clocked_cs(units["RelayStationClocked"], v, DT, IDEAL)
     ref = reference(v, DT)
     for k in ("u", "y", "ud"):
         assert close(got[k], ref[k]), k
@@ -182,6 +185,7 @@ def test_clocked_me_master_matches(units, ofdm):
     v = v[:n_per]
     f = unp.model("me")
     f.instantiate()
+    set_params(f, unp, IDEAL)
     nx = 6
     x = (ctypes.c_double * nx)()
     dx = (ctypes.c_double * nx)()
@@ -222,6 +226,30 @@ def test_clocked_me_master_matches(units, ofdm):
         f.freeInstance()
     ref = reference(v, DT)
     assert np.max(np.abs(np.array(u_out) - ref["u"])) < 1e-6
+
+
+def test_designed_canceller_cs_and_me_agree_and_gamma_is_verified(units, ofdm):
+    """The design core's canceller (default): gamma is finite and positive, does not depend on
+    a2 (MODEL.md 2: only K does), and Model Exchange with CVode follows Co-Simulation."""
+    t, v = ofdm
+    v, t = v[:320], t[:320]
+    unp = units["RelayStation"]
+    gammas = []
+    for a2 in (2000.0, 200.0):
+        f = unp.slave("g")
+        f.instantiate()
+        set_params(f, unp, dict(a2=a2))
+        f.enterInitializationMode()
+        gammas.append(f.getFloat64([unp.vr["gamma"]])[0])
+        f.exitInitializationMode()
+        f.freeInstance()
+    assert np.isfinite(gammas[0]) and gammas[0] > 0
+    assert abs(gammas[0] - gammas[1]) <= 1e-3 * gammas[0]
+    cs = run_cs(unp, v, DT)
+    res = simulate_fmu(fmu_path("RelayStation"), fmi_type="ModelExchange", input=_step_input(t, v, DT), stop_time=t[-1] + DT, output_interval=DT, relative_tolerance=1e-10, output=["u_I", "u_Q"])
+    keep = [np.where(np.isclose(res["time"], (k + 1) * DT))[0][0] for k in range(len(v))]
+    u = np.stack([res["u_I"][keep], res["u_Q"][keep]], axis=1)
+    assert np.max(np.abs(u - cs["u"])) < 1e-5 * max(1.0, np.max(np.abs(cs["u"])))
 
 
 def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
@@ -318,7 +346,7 @@ def test_instances_do_not_interfere(units, ofdm):
         (dict(L=0.3), "L", "0.3125"),
         (dict(h=-1.0), "h", "> 0"),
         (dict(T_P=0.0), "T_P", "> 0"),
-        (dict(eps=float("inf")), "eps", "finite"),
+        (dict(eps=float("inf")), "eps", "(0, 1]"),
         (dict(r=-0.1), "r", ">= 0"),
         (dict(L=100.0), "L", "at most"),
     ],
