@@ -114,7 +114,7 @@ pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
         return Ok(Synthesis { canceller, gamma: f64::NAN, method: "ideal internal model Q = I" });
     }
     let key = cache_key(lp);
-    if let Some((c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+    if let Some((_, c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
         return Ok(Synthesis { canceller: c.clone(), gamma: *g, method: "design core (cached)" });
     }
     let opts = crate::design::DesignOptions { n: lp.n, eps: lp.eps, fine_n: 0, ..Default::default() };
@@ -130,11 +130,13 @@ pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
     if cache.len() >= 64 {
         cache.clear();
     }
-    cache.insert(key, (canceller.clone(), d.gamma));
+    cache.push((key, canceller.clone(), d.gamma));
     Ok(Synthesis { canceller, gamma: d.gamma, method: "design core" })
 }
 
-static CACHE: std::sync::LazyLock<std::sync::Mutex<std::collections::HashMap<Vec<u64>, (Canceller, f64)>>> = std::sync::LazyLock::new(Default::default);
+/// (parameter bits, canceller, gamma); a plain vector keeps every entry reachable from its start
+/// (valgrind reports no "possibly lost" blocks for it at exit).
+static CACHE: std::sync::Mutex<Vec<(Vec<u64>, Canceller, f64)>> = std::sync::Mutex::new(Vec::new());
 
 fn cache_key(lp: &LoopParams) -> Vec<u64> {
     let p = &lp.p;
