@@ -1,0 +1,219 @@
+//! From the FMU parameters to the relay model and its canceller.
+//!
+//! `synthesize` calls the design core (`sdrelay::design::design`) and runs its canceller in
+//! internal-model form (Q stable, G22 the sampled model u_d -> y_d), with the verified gamma.
+//! `canceller = ideal` runs Q = I on the exact G22 computed here (perfect cancellation of the
+//! sampled loop-back, u_d[n] = (F v)(n h)), the reference the FMPy tests check exactly.
+//! Designs are cached per process by the bits of their parameters: instances with the same
+//! parameters share one synthesis.
+
+use super::engine::{Canceller, DSys};
+use crate::error::{Error, Result};
+use crate::fmu::fmi3::store::Store;
+use crate::linalg::{self as la};
+use crate::lti::{Dss, Ss, Tf};
+use crate::plant::{Pulse, RelayParams};
+
+/// The value references of the loop parameters in one modelDescription (`None`: the FMU does
+/// not have that parameter).
+pub struct ParamVrs {
+    pub h: Option<u32>,
+    pub a1: u32,
+    pub a2: u32,
+    pub r: u32,
+    pub l: u32,
+    pub f: u32,
+    pub t_p: u32,
+    pub t_f: u32,
+    pub w: Option<u32>,
+    pub n: Option<u32>,
+    pub eps: Option<u32>,
+    pub kind: Option<u32>,
+}
+
+pub struct LoopParams {
+    pub p: RelayParams,
+    pub pulse: Pulse,
+    pub n: usize,
+    pub eps: f64,
+    /// run the ideal canceller Q = I instead of the design
+    pub ideal: bool,
+}
+
+fn positive(x: f64, name: &str) -> Result<()> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(name, format!("must be finite and > 0, got {x}")))
+    }
+}
+
+/// Reads and checks the parameters. A failure names the variable and the accepted range.
+pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
+    let pulse = match v.w.map(|w| s.get(w) as i64) {
+        None | Some(1) => Pulse::Square,
+        Some(2) => Pulse::Rrc,
+        Some(k) => return Err(Error::param("W", format!("must be 1 (square) or 2 (rrc), got {k}"))),
+    };
+    let mut p = RelayParams::preset(pulse);
+    let h_given = v.h.is_some();
+    p.h = v.h.map_or(1.0, |h| s.get(h));
+    p.a1 = s.get(v.a1);
+    p.a2 = s.get(v.a2);
+    p.r = s.get(v.r);
+    p.l = s.get(v.l);
+    p.f = s.get(v.f);
+    let (tp, tf) = (s.get(v.t_p), s.get(v.t_f));
+    positive(tp, "T_P")?;
+    if !(tf.is_finite() && tf >= 0.0) {
+        return Err(Error::param("T_F", format!("must be finite and >= 0, got {tf}")));
+    }
+    p.post = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tp, 1.0]), 2, "T_P")?;
+    p.anti_alias = if tf == 0.0 { Ss::gain(la::eye(2)) } else { Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tf, 1.0]), 2, "T_F")? };
+    let n = match v.n.map(|k| s.get(k)) {
+        None => 1,
+        Some(k) if k >= 1.0 && k <= crate::plant::MAX_LIFTING as f64 => k as usize,
+        Some(k) => return Err(Error::param("N", format!("must be in 1..={}, got {k}", crate::plant::MAX_LIFTING))),
+    };
+    let eps = v.eps.map_or(0.0, |e| s.get(e));
+    if v.eps.is_some() && !(eps.is_finite() && eps > 0.0 && eps <= 1.0) {
+        return Err(Error::param("eps", format!("must be in (0, 1], got {eps}")));
+    }
+    let ideal = match v.kind.map(|k| s.get(k) as i64) {
+        None | Some(1) => false,
+        Some(2) => true,
+        Some(k) => return Err(Error::param("canceller", format!("must be 1 (hinf) or 2 (ideal), got {k}"))),
+    };
+    if h_given {
+        p.validate(n)?;
+    } else {
+        // the plant alone: any delay is exact; check the rest with a grid that contains L
+        if !(p.l.is_finite() && p.l >= 0.0 && p.l <= 1e6) {
+            return Err(Error::param("L", format!("must be finite and in [0, 1e6], got {}", p.l)));
+        }
+        let mut q = p.clone();
+        q.h = if p.l > 0.0 { p.l } else { 1.0 };
+        q.validate(1)?;
+    }
+    Ok(LoopParams { p, pulse, n, eps, ideal })
+}
+
+pub struct Synthesis {
+    pub canceller: Canceller,
+    /// verified L2-induced norm bound (NaN for the stand-in)
+    pub gamma: f64,
+    pub method: &'static str,
+}
+
+/// The canceller for these parameters (see the module comment).
+pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
+    if lp.ideal {
+        let g22 = g22_exact(&lp.p, lp.n)?;
+        let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
+        let canceller = Canceller::new(DSys::from_dss(&q), DSys::from_dss(&g22)).map_err(|e| Error::numerical(e))?;
+        return Ok(Synthesis { canceller, gamma: f64::NAN, method: "ideal internal model Q = I" });
+    }
+    let key = cache_key(lp);
+    if let Some((_, c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
+        return Ok(Synthesis { canceller: c.clone(), gamma: *g, method: "design core (cached)" });
+    }
+    let opts = crate::design::DesignOptions { n: lp.n, eps: lp.eps, fine_n: 0, ..Default::default() };
+    let d = crate::design::design(&lp.p, &opts)?;
+    let im = &d.internal_model;
+    for (sys, name) in [(&im.q, "Q"), (&im.g22, "G22")] {
+        if sys.inputs() != 2 || sys.outputs() != 2 {
+            return Err(Error::numerical(format!("the design's {name} is {}x{}, expected 2x2", sys.outputs(), sys.inputs())));
+        }
+    }
+    let canceller = Canceller::new(DSys::from_dss(&im.q), DSys::from_dss(&im.g22)).map_err(|e| Error::numerical(e))?;
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if cache.len() >= 64 {
+        cache.clear();
+    }
+    cache.push((key, canceller.clone(), d.gamma));
+    Ok(Synthesis { canceller, gamma: d.gamma, method: "design core" })
+}
+
+/// (parameter bits, canceller, gamma); a plain vector keeps every entry reachable from its start
+/// (valgrind reports no "possibly lost" blocks for it at exit).
+static CACHE: std::sync::Mutex<Vec<(Vec<u64>, Canceller, f64)>> = std::sync::Mutex::new(Vec::new());
+
+fn cache_key(lp: &LoopParams) -> Vec<u64> {
+    let p = &lp.p;
+    let mut k: Vec<u64> = [p.h, p.f, p.r, p.l, p.a1, p.a2, lp.eps].iter().map(|x| x.to_bits()).collect();
+    k.push(lp.n as u64);
+    k.push(lp.pulse as u64);
+    for m in [&p.post.a, &p.post.b, &p.post.c, &p.post.d, &p.anti_alias.a, &p.anti_alias.b, &p.anti_alias.c, &p.anti_alias.d] {
+        k.push(m.nrows() as u64);
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                k.push(m[(i, j)].to_bits());
+            }
+        }
+    }
+    k
+}
+
+/// The exact sampled model u_d -> y_d of the loop-back path (v = 0): the analog states that
+/// reach y (F and the delayed copy of P) at the sampling instants, plus a delay line of past
+/// u_d. With L = (qd N + r) h/N the delayed held signal is u_d[n-qd-1] on [n h, n h + r h/N)
+/// and u_d[n-qd] after.
+pub fn g22_exact(p: &RelayParams, n: usize) -> Result<Dss> {
+    let q = p.delay_steps(n)?;
+    let tau = p.h / n as f64;
+    let (qd, r) = (q / n, q % n);
+    let f = &p.anti_alias;
+    let pp = &p.post;
+    let g = la::scale(p.alpha(), &p.a_l());
+    let (nf, np) = (f.order(), pp.order());
+    let ns = nf + np;
+    let mut a_s = la::zeros(ns, ns);
+    let mut b_s = la::zeros(ns, 2);
+    let mut c_s = la::zeros(2, ns);
+    if nf > 0 {
+        la::put(&mut a_s, 0, 0, &f.a);
+        la::put(&mut a_s, 0, nf, &(&f.b * &g * &pp.c));
+        la::put(&mut c_s, 0, 0, &f.c);
+    }
+    la::put(&mut a_s, nf, nf, &pp.a);
+    la::put(&mut b_s, nf, 0, &pp.b);
+    la::put(&mut c_s, 0, nf, &(&f.d * &g * &pp.c));
+    // x[n+1] = phi x[n] + sum over lags of gam_lag u_d[n - lag]
+    let mut terms: Vec<(usize, la::M)> = vec![];
+    let phi;
+    if r > 0 {
+        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, r as f64 * tau)?;
+        let (p2, g2) = la::c2d_zoh(&a_s, &b_s, p.h - r as f64 * tau)?;
+        phi = &p2 * &p1;
+        terms.push((qd + 1, &p2 * &g1));
+        terms.push((qd, g2));
+    } else {
+        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, p.h)?;
+        phi = p1;
+        terms.push((qd, g1));
+    }
+    let depth = terms.iter().map(|t| t.0).max().unwrap_or(0);
+    let nx = ns + 2 * depth;
+    let mut a = la::zeros(nx, nx);
+    let mut b = la::zeros(nx, 2);
+    la::put(&mut a, 0, 0, &phi);
+    for (lag, m) in &terms {
+        if *lag == 0 {
+            let cur = la::block(&b, 0, 0, ns, 2);
+            la::put(&mut b, 0, 0, &(cur + m));
+        } else {
+            let col = ns + 2 * (lag - 1);
+            let cur = la::block(&a, 0, col, ns, 2);
+            la::put(&mut a, 0, col, &(cur + m));
+        }
+    }
+    if depth > 0 {
+        la::put(&mut b, ns, 0, &la::eye(2));
+        for j in 2..=depth {
+            la::put(&mut a, ns + 2 * (j - 1), ns + 2 * (j - 2), &la::eye(2));
+        }
+    }
+    let mut c = la::zeros(2, nx);
+    la::put(&mut c, 0, 0, &c_s);
+    Ok(Dss { a, b, c, d: la::zeros(2, 2) })
+}
