@@ -5,7 +5,7 @@
 //! approximant) and block builders used by the plant and the lifting.
 
 use crate::error::{Error, Result};
-use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::linalg::solvers::Solve;
 use faer::{c64, Mat, MatRef, Side};
 
 pub type M = Mat<f64>;
@@ -104,8 +104,9 @@ pub fn blkdiag(parts: &[&M]) -> M {
     out
 }
 
-/// Solves A X = B with full-pivoting LU. Fails on a singular A: a non-finite solution, or a
-/// reciprocal condition estimate (max-norms of A and of its computed inverse) below 1e-15.
+/// Solves A X = B with full-pivoting LU. Fails on a numerically singular A: a non-finite
+/// solution, or a pivot ratio min|u_ii| / max|u_ii| below 1e-14 (with full pivoting the pivots
+/// decrease, and this ratio tracks the reciprocal condition number within a modest factor).
 /// Meant for the small matrices this crate inverts (state and channel dimensions).
 pub fn solve(a: &M, b: &M, what: &str) -> Result<M> {
     if a.nrows() != a.ncols() || a.nrows() != b.nrows() {
@@ -115,14 +116,16 @@ pub fn solve(a: &M, b: &M, what: &str) -> Result<M> {
         return Ok(b.clone());
     }
     let lu = a.full_piv_lu();
+    let u = lu.U();
+    let pivots = (0..a.nrows()).map(|i| u[(i, i)].abs());
+    let (lo, hi) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p), hi.max(p)));
+    let ratio = lo / hi;
+    if !(ratio >= 1e-14) {
+        return Err(Error::numerical(format!("{what}: matrix is singular to working precision (pivot ratio {ratio:.1e})")));
+    }
     let x = lu.solve(b);
     if !all_finite(&x) {
         return Err(Error::numerical(format!("{what}: matrix is singular (non-finite solution)")));
-    }
-    let inv_norm = norm_max(&lu.inverse());
-    let rcond = 1.0 / (norm_max(a) * inv_norm * a.nrows() as f64);
-    if !(rcond > 1e-15) {
-        return Err(Error::numerical(format!("{what}: matrix is singular to working precision (rcond {rcond:.1e})")));
     }
     Ok(x)
 }
@@ -204,13 +207,16 @@ pub fn sigma_max(a: &M) -> Result<f64> {
     Ok(s.first().cloned().unwrap_or(0.0))
 }
 
-/// Largest singular value of a complex matrix.
+/// Largest singular value of a complex matrix, as the square root of the largest eigenvalue of
+/// the smaller Gram matrix (several times cheaper than an SVD; the largest singular value keeps
+/// full relative accuracy, the small ones, not needed here, would not).
 pub fn sigma_max_c(a: &Mat<c64>) -> Result<f64> {
     if a.nrows() == 0 || a.ncols() == 0 {
         return Ok(0.0);
     }
-    let s = a.singular_values().map_err(|e| Error::numerical(format!("complex SVD failed: {e:?}")))?;
-    Ok(s.first().cloned().unwrap_or(0.0))
+    let gram = if a.nrows() <= a.ncols() { a * a.adjoint() } else { a.adjoint() * a };
+    let ev = gram.self_adjoint_eigenvalues(Side::Lower).map_err(|e| Error::numerical(format!("Hermitian eigenvalues failed: {e:?}")))?;
+    Ok(ev.last().cloned().unwrap_or(0.0).max(0.0).sqrt())
 }
 
 /// Matrix exponential e^A by scaling and squaring with the degree-13 Padé approximant

@@ -278,18 +278,45 @@ impl Dss {
     }
     /// Frequency response D + C (zI - A)^{-1} B at z = e^{i theta}.
     pub fn freq_response(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
-        use faer::c64;
+        FreqResponse::new(self).at(theta)
+    }
+}
+
+/// Repeated evaluation of a frequency response: the complex copies of B, C, D are made once.
+/// Solves with partial pivoting (zI - A is well conditioned on the unit circle for a stable A).
+pub struct FreqResponse {
+    a: faer::Mat<faer::c64>,
+    b: faer::Mat<faer::c64>,
+    pub c: faer::Mat<faer::c64>,
+    pub d: faer::Mat<faer::c64>,
+}
+
+impl FreqResponse {
+    pub fn new(sys: &Dss) -> FreqResponse {
+        let cm = |m: &M| faer::Mat::<faer::c64>::from_fn(m.nrows(), m.ncols(), |i, j| faer::c64::new(m[(i, j)], 0.0));
+        FreqResponse { a: cm(&sys.a), b: cm(&sys.b), c: cm(&sys.c), d: cm(&sys.d) }
+    }
+
+    /// (zI - A)^{-1} B at z = e^{i theta}.
+    pub fn resolvent_b(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
         use faer::linalg::solvers::Solve;
-        let n = self.order();
-        let z = c64::new(theta.cos(), theta.sin());
-        let cm = |m: &M| faer::Mat::<c64>::from_fn(m.nrows(), m.ncols(), |i, j| c64::new(m[(i, j)], 0.0));
-        let mut d = cm(&self.d);
-        if n > 0 {
-            let zia = faer::Mat::<c64>::from_fn(n, n, |i, j| (if i == j { z } else { c64::new(0.0, 0.0) }) - c64::new(self.a[(i, j)], 0.0));
-            let x = zia.full_piv_lu().solve(&cm(&self.b));
-            d = d + &cm(&self.c) * &x;
+        let z = faer::c64::new(theta.cos(), theta.sin());
+        let mut zia = -&self.a;
+        for i in 0..self.a.nrows() {
+            zia[(i, i)] += z;
         }
-        Ok(d)
+        let x = zia.partial_piv_lu().solve(&self.b);
+        if (0..x.ncols()).any(|j| (0..x.nrows()).any(|i| !(x[(i, j)].re.is_finite() && x[(i, j)].im.is_finite()))) {
+            return Err(Error::numerical(format!("frequency response at theta = {theta}: zI - A is singular")));
+        }
+        Ok(x)
+    }
+
+    pub fn at(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
+        if self.a.nrows() == 0 {
+            return Ok(self.d.clone());
+        }
+        Ok(&self.d + &self.c * &self.resolvent_b(theta)?)
     }
 }
 

@@ -92,7 +92,7 @@ pub fn dare(a: &M, g: &M, h: &M) -> Result<DareSolution> {
     let (mut f, mut t) = residual(a, g, h, &x)?;
     let mut res = rel(&f, &x, h);
     for _ in 0..MAX_NEWTON {
-        if res <= 1e-14 {
+        if res <= 1e-12 {
             break;
         }
         // Newton: E = T' E T + f(X), X <- X + E

@@ -11,6 +11,7 @@ const USAGE: &str = "usage: sdrelay <command> [options]
 commands:
   design   design the canceller: --pulse square|rrc [--n 16] [--a2 2000] [--m 0] [--eps 1e-4]
            [--tol 1e-6] [--fine-n 256] [--json] [--out FILE]
+  fmu      build target/fmu/<ModelIdentifier>.fmu for every FMU [--out DIR]
   plant    print the lifted, regularised generalized plant as JSON (same options as design)
 ";
 
@@ -20,6 +21,9 @@ pub fn run(argv: &[String]) -> Result<()> {
         eprint!("{USAGE}");
         return Err(crate::Error::param("command", "missing"));
     };
+    if cmd == "fmu" {
+        return crate::fmu::package::main(rest).map_err(crate::Error::Io);
+    }
     let args = args::Args::parse(rest)?;
     match cmd.as_str() {
         "design" => design::run(&args),

@@ -17,7 +17,7 @@
 
 use crate::error::{Error, Result};
 use crate::linalg::{self as la, M};
-use crate::lti::Dss;
+use crate::lti::{Dss, FreqResponse};
 
 /// Relative tolerance of the norm bracket [lower, upper].
 pub const NORM_TOL: f64 = 1e-9;
@@ -43,6 +43,7 @@ impl HinfNorm {
 /// repeated level tests. Always stored with no more outputs than inputs (transposed if needed).
 pub struct NormEvaluator {
     sys: Dss,
+    resp: FreqResponse,
     ac: M,
     bc: M,
     cc: M,
@@ -65,30 +66,25 @@ impl NormEvaluator {
         let cc = la::scale(s2, &(&sys.c * &m));
         let dc = &sys.d - &sys.c * &m * &sys.b;
         let ddt = &dc * la::t(&dc);
-        Ok(NormEvaluator { sys, ac, bc, cc, dc, ddt })
+        Ok(NormEvaluator { resp: FreqResponse::new(&sys), sys, ac, bc, cc, dc, ddt })
     }
 
     /// Largest singular value of G(e^{i theta}): a dense SVD for narrow systems, Lanczos on
     /// G^H G (matrix-free, converged to a relative residual of 1e-13) for wide lifted ones.
     pub fn sigma(&self, theta: f64) -> Result<f64> {
         if self.sys.inputs().min(self.sys.outputs()) <= DENSE_SIGMA_MAX {
-            return la::sigma_max_c(&self.sys.freq_response(theta)?);
+            return la::sigma_max_c(&self.resp.at(theta)?);
         }
         self.sigma_lanczos(theta)
     }
 
     fn sigma_lanczos(&self, theta: f64) -> Result<f64> {
         use faer::c64;
-        use faer::linalg::solvers::Solve;
-        let (n, m) = (self.sys.order(), self.sys.inputs());
-        let z = c64::new(theta.cos(), theta.sin());
-        let cplx = |a: &M| faer::Mat::<c64>::from_fn(a.nrows(), a.ncols(), |i, j| c64::new(a[(i, j)], 0.0));
-        let zia = faer::Mat::<c64>::from_fn(n, n, |i, j| (if i == j { z } else { c64::new(0.0, 0.0) }) - c64::new(self.sys.a[(i, j)], 0.0));
-        let phi_b = zia.full_piv_lu().solve(&cplx(&self.sys.b)); // (zI - A)^{-1} B, n x m
-        let d = cplx(&self.sys.d);
-        let c = cplx(&self.sys.c);
+        let m = self.sys.inputs();
+        let phi_b = self.resp.resolvent_b(theta)?; // (zI - A)^{-1} B, n x m
+        let (c, d) = (&self.resp.c, &self.resp.d);
         let apply = |v: &faer::Mat<c64>| -> faer::Mat<c64> {
-            let gv = &d * v + &c * (&phi_b * v);
+            let gv = d * v + c * (&phi_b * v);
             d.adjoint() * &gv + phi_b.adjoint() * (c.adjoint() * &gv)
         };
         let kmax = m.min(120);
@@ -157,17 +153,20 @@ impl NormEvaluator {
     }
 
     /// Largest singular value over the candidate crossings and the midpoints of the bands they
-    /// cut [0, pi] into, with the frequency where it occurs.
-    fn probe(&self, candidates: &[f64]) -> Result<(f64, f64)> {
+    /// cut [0, pi] into, with the frequency where it occurs; stops early once `stop_at` is reached.
+    fn probe(&self, candidates: &[f64], stop_at: f64) -> Result<(f64, f64)> {
         let mut edges = vec![0.0];
         edges.extend(candidates.iter().cloned());
         edges.push(std::f64::consts::PI);
-        let mids = edges.windows(2).filter(|w| w[1] - w[0] > 1e-14).map(|w| 0.5 * (w[0] + w[1]));
+        let mids = edges.windows(2).filter(|w| w[1] - w[0] > 1e-14).map(|w| 0.5 * (w[0] + w[1])).collect::<Vec<_>>();
         let mut best = (0.0, 0.0);
-        for t in mids.chain(candidates.iter().cloned()).collect::<Vec<_>>() {
+        for &t in candidates.iter().chain(mids.iter()) {
             let s = self.sigma(t)?;
             if s > best.0 {
                 best = (s, t);
+            }
+            if best.0 >= stop_at {
+                break;
             }
         }
         Ok(best)
@@ -179,7 +178,7 @@ impl NormEvaluator {
         match self.crossings(gamma)? {
             None => Ok(false),
             Some(ts) if ts.is_empty() => Ok(true),
-            Some(ts) => Ok(self.probe(&ts)?.0 < gamma),
+            Some(ts) => Ok(self.probe(&ts, gamma)?.0 < gamma),
         }
     }
 
@@ -203,7 +202,7 @@ impl NormEvaluator {
             let (s, t) = match self.crossings(gamma)? {
                 None => return Err(Error::numerical("H-infinity norm: level fell below the Nyquist response")),
                 Some(ts) if ts.is_empty() => return Ok(HinfNorm { lower, upper: gamma, peak_theta: peak }),
-                Some(ts) => self.probe(&ts)?,
+                Some(ts) => self.probe(&ts, f64::INFINITY)?,
             };
             if s < gamma {
                 return Ok(HinfNorm { lower, upper: gamma, peak_theta: peak });
