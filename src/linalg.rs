@@ -167,7 +167,10 @@ pub fn solve_lower_t(l: &M, b: &M) -> M {
     x
 }
 
-/// Eigenvalues of a general real square matrix.
+/// Eigenvalues of a general real square matrix, after balancing (as LAPACK's dgeev does).
+/// Balancing is not only for accuracy: faer 0.24's real Schur was seen to loop without end
+/// in its block-swap step on an unbalanced, mostly-zero closed-loop matrix (88x88, entries up to
+/// 2e4) that it solves in 2 ms once balanced.
 pub fn eigvals(a: &M) -> Result<Vec<c64>> {
     if a.nrows() == 0 {
         return Ok(vec![]);
@@ -175,11 +178,50 @@ pub fn eigvals(a: &M) -> Result<Vec<c64>> {
     if !all_finite(a) {
         return Err(Error::numerical("eigenvalues of a matrix with non-finite entries"));
     }
-    a.eigenvalues().map_err(|e| Error::numerical(format!("eigenvalue iteration failed: {e:?}")))
+    let n = a.nrows();
+    let mut balanced = a.clone();
+    balance(&mut balanced, &mut zeros(n, 0), &mut zeros(0, n));
+    balanced.eigenvalues().map_err(|e| Error::numerical(format!("eigenvalue iteration failed: {e:?}")))
 }
 
 pub fn spectral_radius(a: &M) -> Result<f64> {
     Ok(eigvals(a)?.iter().map(|z| z.norm()).fold(0.0, f64::max))
+}
+
+/// Diagonal similarity (powers of 2, Osborne's iteration) equalising the off-diagonal row norms
+/// of [A B] and column norms of [A; C]. Canonical forms of stiff filters such as 1/(0.001 s + 1),
+/// and closed loops holding a large loop gain in a few entries, are otherwise badly scaled, and
+/// every Riccati or Hamiltonian eigenvalue problem downstream inherits it. Exact in floating
+/// point (powers of 2), transfer function unchanged.
+pub fn balance(a: &mut M, b: &mut M, c: &mut M) {
+    let n = a.nrows();
+    for _ in 0..32 {
+        let mut changed = false;
+        for i in 0..n {
+            let row: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].powi(2)).sum::<f64>() + (0..b.ncols()).map(|j| b[(i, j)].powi(2)).sum::<f64>();
+            let col: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].powi(2)).sum::<f64>() + (0..c.nrows()).map(|j| c[(j, i)].powi(2)).sum::<f64>();
+            if row == 0.0 || col == 0.0 {
+                continue;
+            }
+            let d = 2f64.powi(((row / col).sqrt().log2() / 2.0).round() as i32);
+            if d != 1.0 {
+                changed = true;
+                for j in 0..n {
+                    a[(i, j)] /= d;
+                    a[(j, i)] *= d;
+                }
+                for j in 0..b.ncols() {
+                    b[(i, j)] /= d;
+                }
+                for j in 0..c.nrows() {
+                    c[(j, i)] *= d;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
 }
 
 /// Eigenvalues (ascending) and orthonormal eigenvectors of a symmetric matrix.

@@ -105,9 +105,9 @@ impl Ss {
         }
     }
 
-    /// See [`balance`].
+    /// See [`la::balance`].
     pub fn balanced(mut self) -> Ss {
-        balance(&mut self.a, &mut self.b, &mut self.c);
+        la::balance(&mut self.a, &mut self.b, &mut self.c);
         self
     }
 
@@ -130,42 +130,6 @@ impl Ss {
 
     pub fn to_data(&self) -> SsData {
         SsData { a: la::to_rows(self.a.as_ref()), b: la::to_rows(self.b.as_ref()), c: la::to_rows(self.c.as_ref()), d: la::to_rows(self.d.as_ref()) }
-    }
-}
-
-/// Diagonal similarity (powers of 2, Osborne's iteration) equalising the off-diagonal row norms
-/// of [A B] and column norms of [A; C]. Canonical forms of stiff filters such as 1/(0.001 s + 1),
-/// and closed loops holding a large loop gain in a few entries, are otherwise badly scaled, and
-/// every Riccati or Hamiltonian eigenvalue problem downstream inherits it. Exact in floating
-/// point (powers of 2), transfer function unchanged.
-pub fn balance(a: &mut M, b: &mut M, c: &mut M) {
-    let n = a.nrows();
-    for _ in 0..32 {
-        let mut changed = false;
-        for i in 0..n {
-            let row: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].powi(2)).sum::<f64>() + (0..b.ncols()).map(|j| b[(i, j)].powi(2)).sum::<f64>();
-            let col: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].powi(2)).sum::<f64>() + (0..c.nrows()).map(|j| c[(j, i)].powi(2)).sum::<f64>();
-            if row == 0.0 || col == 0.0 {
-                continue;
-            }
-            let d = 2f64.powi(((row / col).sqrt().log2() / 2.0).round() as i32);
-            if d != 1.0 {
-                changed = true;
-                for j in 0..n {
-                    a[(i, j)] /= d;
-                    a[(j, i)] *= d;
-                }
-                for j in 0..b.ncols() {
-                    b[(i, j)] /= d;
-                }
-                for j in 0..c.nrows() {
-                    c[(j, i)] *= d;
-                }
-            }
-        }
-        if !changed {
-            break;
-        }
     }
 }
 
@@ -264,9 +228,9 @@ impl Dss {
     pub fn spectral_radius(&self) -> Result<f64> {
         la::spectral_radius(&self.a)
     }
-    /// See [`balance`].
+    /// See [`la::balance`].
     pub fn balanced(mut self) -> Dss {
-        balance(&mut self.a, &mut self.b, &mut self.c);
+        la::balance(&mut self.a, &mut self.b, &mut self.c);
         self
     }
     /// The dual system (A', C', B', D'): same H-infinity norm, same poles.

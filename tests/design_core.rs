@@ -227,3 +227,20 @@ fn bad_inputs_give_clear_errors() {
     let one_channel = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![1.0, 1.0]), 1, "P").unwrap();
     expect_error(&RelayParams { post: one_channel, ..ok.clone() }, &o, "2x2");
 }
+
+#[test]
+fn reference_delay_is_verified_and_buys_accuracy() {
+    let o = DesignOptions { fine_n: 32, ..Default::default() };
+    let d0 = design_preset(Pulse::Square, 2000.0, &o).unwrap();
+    let d1 = design_preset(Pulse::Square, 2000.0, &DesignOptions { m: 1, ..o.clone() }).unwrap();
+    assert!(d1.closed_loop_hinf <= d1.gamma * (1.0 + d1.options.tol) && d1.spectral_radius < 1.0);
+    // allowing one period of latency can only help, and here helps a lot
+    assert!(d1.gamma < 0.7 * d0.gamma, "m=1 {} vs m=0 {}", d1.gamma, d0.gamma);
+}
+
+#[test]
+fn sampled_only_error_is_refused_with_a_reason() {
+    // N = 1 samples z only at n h, where a strictly proper P has not yet responded to u_d[n]
+    let e = design_preset(Pulse::Square, 2000.0, &DesignOptions { n: 1, fine_n: 0, ..Default::default() }).unwrap_err();
+    assert!(e.to_string().contains("D12 lacks full column rank"), "{e}");
+}
