@@ -5,9 +5,14 @@
 //! singular problem. It is regularised by a fictitious measurement noise eps * w_n added to y_d
 //! (`DesignOptions::eps`); gamma is flat in eps once eps is small (see the tests).
 //!
-//! A gamma is accepted only when the central controller at that level gives a closed loop that
-//! is stable and whose H-infinity norm, certified by `hinf::norm` (independent of the Riccati
-//! solvers), is at most gamma (1 + tol). Riccati success alone never counts.
+//! The loop-back path G22 (u_d -> y_d) is stable and G11, G12, G21 do not depend on it, so every
+//! stabilising K is K = Q (I + G22 Q)^{-1} with Q stable, and T_zw = G11 + G12 Q G21. The
+//! synthesis therefore runs on the plant without loop-back (alpha = 0), where the central
+//! controller *is* Q, well conditioned whatever alpha is; K is then formed for the true alpha.
+//!
+//! A gamma is accepted only when the true loop closed by K is stable and T_zw(Q) has an
+//! H-infinity norm, certified by `hinf::norm` (independent of the Riccati solvers), of at most
+//! gamma (1 + tol). Riccati success alone never counts.
 
 use crate::error::{Error, Result};
 use crate::hinf::{central_controller, hinf_norm, FullInfoProblem, NormEvaluator};
