@@ -1,6 +1,7 @@
 //! `sdrelay design`: synthesise and verify the canceller, print or save it.
 
 use super::args::Args;
+use std::fmt::Write;
 use crate::design::{design_preset, DesignOptions};
 use crate::error::{Error, Result};
 use crate::plant::Pulse;
@@ -30,25 +31,29 @@ pub fn run(args: &Args) -> Result<()> {
         rec.save(std::path::Path::new(path))?;
     }
     if json {
-        println!("{}", serde_json::to_string(&rec).map_err(|e| Error::Io(e.to_string()))?);
+        super::emit(&format!("{}\n", serde_json::to_string(&rec).map_err(|e| Error::Io(e.to_string()))?));
     } else {
-        println!("pulse {} N {} m {} a2 {} eps {:.1e}", pulse.name(), opts.n, opts.m, a2, opts.eps);
-        println!("gamma                 {:.9}  (infeasible below {:.9})", rec.gamma, rec.gamma_infeasible);
-        println!("closed-loop H-inf     {:.9}  (verified <= gamma (1 + {:.0e}))", rec.closed_loop_hinf, opts.tol);
+        let mut out_text = String::new();
+        writeln!(out_text, "pulse {} N {} m {} a2 {} eps {:.1e}", pulse.name(), opts.n, opts.m, a2, opts.eps).ok();
+        writeln!(out_text, "gamma                 {:.9}  (infeasible below {:.9})", rec.gamma, rec.gamma_infeasible).ok();
+        writeln!(out_text, "closed-loop H-inf     {:.9}  (verified <= gamma (1 + {:.0e}))", rec.closed_loop_hinf, opts.tol).ok();
         match rec.fine_lifting_hinf {
-            Some(f) => println!("fine lifting N={:<4}  {:.9}  (sampled-data norm estimate)", opts.fine_n, f),
-            None => println!("fine lifting          skipped"),
+            Some(f) => writeln!(out_text, "fine lifting N={:<4}  {:.9}  (sampled-data norm estimate)", opts.fine_n, f),
+            None => writeln!(out_text, "fine lifting          skipped"),
         }
-        println!("spectral radius       {:.6}", rec.spectral_radius);
-        println!("controller order      {} (internal-model form: Q {} + loop-back model {})", rec.order, d.internal_model.q.order(), d.internal_model.g22.order());
-        println!("iterations            {}", rec.iterations);
-        println!(
+        .ok();
+        writeln!(out_text, "spectral radius       {:.6}", rec.spectral_radius).ok();
+        writeln!(out_text, "controller order      {} (internal-model form: Q {} + loop-back model {})", rec.order, d.internal_model.q.order(), d.internal_model.g22.order()).ok();
+        writeln!(out_text, "iterations            {}", rec.iterations).ok();
+        writeln!(
+            out_text,
             "time                  {:.1} ms (iteration {:.1}, verification {:.1}, fine lifting {:.1})",
             rec.time_ms.total, rec.time_ms.iteration, rec.time_ms.verification, rec.time_ms.fine_lifting
-        );
+        ).ok();
         if let Some(path) = out {
-            println!("written               {path}");
+            writeln!(out_text, "written               {path}").ok();
         }
+        super::emit(&out_text);
     }
     Ok(())
 }

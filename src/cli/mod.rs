@@ -15,6 +15,12 @@ commands:
   plant    print the lifted, regularised generalized plant as JSON (same options as design)
 ";
 
+/// Writes command output to stdout; a closed pipe (`sdrelay ... | head`) is not an error.
+pub fn emit(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+}
+
 /// Runs one command line (without the program name); returns the process exit code.
 pub fn run(argv: &[String]) -> Result<()> {
     let Some((cmd, rest)) = argv.split_first() else {

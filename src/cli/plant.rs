@@ -34,6 +34,6 @@ pub fn run(args: &Args) -> Result<()> {
         "plant": plant_json(&with_loop_back),
         "plant_without_loop_back": plant_json(&without),
     });
-    println!("{}", serde_json::to_string(&out).map_err(|e| Error::Io(e.to_string()))?);
+    super::emit(&format!("{}\n", serde_json::to_string(&out).map_err(|e| Error::Io(e.to_string()))?));
     Ok(())
 }
