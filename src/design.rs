@@ -137,15 +137,10 @@ fn feedback_through(g22: &Dss, inner: &Dss, sign: f64) -> Result<Dss> {
 /// that reach y: the analog F, delayed-P states and the u_d delay line (W, the undelayed P and
 /// the w delay line are either unreachable from u or unobservable in y, so dropping them is exact).
 pub fn loop_back_model(l: &Lifted) -> Dss {
-    let p = &l.plant;
     let lay = l.layout;
-    let mut keep: Vec<usize> = (lay.f.0..lay.f.0 + lay.f.1).chain(lay.pd.0..lay.pd.0 + lay.pd.1).collect();
-    keep.extend(l.analog_order..l.analog_order + 2 * l.u_delay_len);
-    let k = keep.len();
-    let a = la::M::from_fn(k, k, |i, j| p.a[(keep[i], keep[j])]);
-    let b = la::M::from_fn(k, p.n_u(), |i, j| p.b2[(keep[i], j)]);
-    let c = la::M::from_fn(p.n_y(), k, |i, j| p.c2[(i, keep[j])]);
-    Dss { a, b, c, d: p.d22.clone() }
+    let mut keep: Vec<usize> = (lay.f.0..lay.f.0 + lay.f.1).collect();
+    keep.extend(l.loop_back_states());
+    l.plant.restrict(&keep).g22()
 }
 
 struct Candidate {
@@ -218,7 +213,8 @@ fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<P
     let t0 = Instant::now();
     let lifted = lift(params, opts.n, opts.m)?;
     let youla_lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, opts.m)?;
-    let youla_plant = regularized(&youla_lifted.plant, opts.eps);
+    // without loop-back the delayed P copy and the u_d delay line feed nothing: drop them
+    let youla_plant = regularized(&youla_lifted.plant.restrict(&youla_lifted.states_without_loop_back()), opts.eps);
     let fi = FullInfoProblem::new(&youla_plant.a, &youla_plant.b1, &youla_plant.b2, &youla_plant.c1, &youla_plant.d11, &youla_plant.d12)?;
     let problem = Problem { fi, true_plant: regularized(&lifted.plant, opts.eps), g22: loop_back_model(&lifted), youla_plant };
     // K = 0 is admissible (the open loop is stable), so ||G11|| bounds gamma_opt from above
@@ -287,8 +283,8 @@ fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<P
 /// estimate of the sampled-data L2-induced norm of the loop with Youla parameter `q`,
 /// converging as n grows (independent of the loop-back, which K cancels exactly).
 pub fn lifted_norm(params: &RelayParams, q: &Dss, n: usize, m: usize) -> Result<f64> {
-    let plant = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, m)?.plant;
-    let cl = plant.close_loop(q)?;
+    let lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, m)?;
+    let cl = lifted.plant.restrict(&lifted.states_without_loop_back()).close_loop(q)?;
     Ok(hinf_norm(&cl, 0)?.upper)
 }
 

@@ -35,6 +35,21 @@ pub struct Lifted {
     pub layout: StateLayout,
 }
 
+impl Lifted {
+    /// States that exist only to produce the loop-back alpha A_L u(t - L): the delayed copy of P
+    /// and the u_d delay line.
+    pub fn loop_back_states(&self) -> Vec<usize> {
+        let pd = self.layout.pd;
+        (pd.0..pd.0 + pd.1).chain(self.analog_order..self.analog_order + 2 * self.u_delay_len).collect()
+    }
+
+    /// Every state but the loop-back ones.
+    pub fn states_without_loop_back(&self) -> Vec<usize> {
+        let lb = self.loop_back_states();
+        (0..self.plant.order()).filter(|i| !lb.contains(i)).collect()
+    }
+}
+
 /// Lifts the relay loop with `n` fast steps a period and reference delay `m` periods.
 pub fn lift(p: &RelayParams, n: usize, m: usize) -> Result<Lifted> {
     p.validate(n)?;

@@ -317,6 +317,22 @@ impl GenPlant {
         self.c2.nrows()
     }
 
+    /// The plant on a subset of its states. Exact when the dropped states are unobservable
+    /// (they feed neither the kept states nor z, y) or unreachable (nothing drives them).
+    pub fn restrict(&self, keep: &[usize]) -> GenPlant {
+        let k = keep.len();
+        let rows = |m: &M| M::from_fn(k, m.ncols(), |i, j| m[(keep[i], j)]);
+        let cols = |m: &M| M::from_fn(m.nrows(), k, |i, j| m[(i, keep[j])]);
+        GenPlant {
+            a: M::from_fn(k, k, |i, j| self.a[(keep[i], keep[j])]),
+            b1: rows(&self.b1),
+            b2: rows(&self.b2),
+            c1: cols(&self.c1),
+            c2: cols(&self.c2),
+            ..self.clone()
+        }
+    }
+
     /// The measured loop u -> y alone.
     pub fn g22(&self) -> Dss {
         Dss { a: self.a.clone(), b: self.b2.clone(), c: self.c2.clone(), d: self.d22.clone() }
