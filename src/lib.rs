@@ -9,5 +9,6 @@ pub mod error;
 pub mod linalg;
 pub mod lti;
 pub mod plant;
+pub mod sim;
 
 pub use error::{Error, Result};

@@ -1,0 +1,694 @@
+//! The sampled-data relay loop, simulated exactly: sampler y_d[n] = y(n h), canceller
+//! u_d = K(z) y_d, zero-order hold, post filter P, loop-back alpha A_L u(t - L) through F.
+//!
+//! Between two events (a sampling instant n h, the instant n h + phase at which the delayed held
+//! signal changes, a grid point of v or of the terminal's integrate-and-dump front end) every
+//! input of the analog part is constant or linear in time, so [`AnalogRelay`] steps it exactly:
+//! there is no fixed-step integrator anywhere and no FSFH approximation.
+//!
+//! Stability is decided exactly: the loop's one-period map (analog state, delay line,
+//! canceller state) is a matrix; [`LoopSim::spectral_radius`] gives its spectral radius and the
+//! loop is stable iff that is < 1. At run time the simulator also stops, and says so, when a
+//! signal grows beyond [`DIVERGENCE_LIMIT`] or stops being finite.
+
+use super::analog::{AnalogInput, AnalogRelay, HeldDelay, StepMats};
+use super::Fm;
+use crate::error::{Error, Result};
+use crate::linalg::{self as la, M};
+use crate::lti::Dss;
+use crate::plant::RelayParams;
+use std::sync::Arc;
+
+/// A run is declared diverged when |u_d| or |y_d| exceeds this (signals are O(1..100)).
+pub const DIVERGENCE_LIMIT: f64 = 1e8;
+
+/// What sits between the sampler and the hold.
+#[derive(Clone, Debug)]
+pub enum Canceller {
+    /// The ideal relay: u(t) = v(t) exactly (no loop-back, no sampler). The reference.
+    Bypass,
+    /// Plain amplify-and-forward, no cancellation: u_d = y_d (K = I).
+    Forward,
+    /// A general discrete controller u_d = K(z) y_d (one step per period h).
+    Filter(Dss),
+    /// Internal-model form: e = y_d - G22hat u_d, u_d = Q e. With G22hat = the true G22 the
+    /// loop is stable iff Q is; every state this canceller runs is stable when Q and G22hat are.
+    InternalModel { q: Dss, g22: Dss },
+}
+
+impl Canceller {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Canceller::Bypass => "ideal relay (u = v)",
+            Canceller::Forward => "no canceller",
+            Canceller::Filter(_) => "canceller K(z)",
+            Canceller::InternalModel { .. } => "canceller (internal model)",
+        }
+    }
+
+    /// The "perfect discrete-time" canceller for `params`: Q = I and the exact sampled
+    /// loop-back model, so u_d[n] = v(n h) - what an ideal discrete design achieves at the
+    /// samples (it ignores what v does between them).
+    pub fn sample_inverse(params: &RelayParams) -> Result<Canceller> {
+        Ok(Canceller::InternalModel { q: Dss::new(la::zeros(0, 0), la::zeros(0, 2), la::zeros(2, 0), la::eye(2), "Q")?, g22: sampled_g22(params)? })
+    }
+}
+
+/// Runtime form of a canceller: u_d = u0(state) + Dk y_d, then the state update.
+#[derive(Clone, Debug)]
+enum Ctrl {
+    Forward,
+    Filter { a: Fm, b: Fm, c: Fm, d: Fm, x: Vec<f64>, tmp: Vec<f64> },
+    Im { qa: Fm, qb: Fm, qc: Fm, qd: Fm, qx: Vec<f64>, ga: Fm, gb: Fm, gc: Fm, gd: Fm, gx: Vec<f64>, minv: [[f64; 2]; 2], dk: [[f64; 2]; 2], tmp: Vec<f64> },
+}
+
+fn check_2x2(k: &Dss, name: &str) -> Result<()> {
+    if k.inputs() != 2 || k.outputs() != 2 {
+        return Err(Error::param(name, format!("must have 2 inputs and 2 outputs (I and Q), got {} in, {} out", k.inputs(), k.outputs())));
+    }
+    for m in [&k.a, &k.b, &k.c, &k.d] {
+        if !la::all_finite(m) {
+            return Err(Error::param(name, "has a NaN or infinite entry"));
+        }
+    }
+    Ok(())
+}
+
+fn inv2(m: [[f64; 2]; 2], what: &str) -> Result<[[f64; 2]; 2]> {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    if !(det.abs() > 1e-12) {
+        return Err(Error::numerical(format!("{what}: the loop is ill-posed (singular 2x2 feedthrough, det {det:.2e})")));
+    }
+    Ok([[m[1][1] / det, -m[0][1] / det], [-m[1][0] / det, m[0][0] / det]])
+}
+
+fn mat2(m: &Fm) -> [[f64; 2]; 2] {
+    [[m.at(0, 0), m.at(0, 1)], [m.at(1, 0), m.at(1, 1)]]
+}
+
+fn mul22(a: [[f64; 2]; 2], b: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    let mut o = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            o[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j];
+        }
+    }
+    o
+}
+
+fn mv2(a: [[f64; 2]; 2], x: [f64; 2]) -> [f64; 2] {
+    [a[0][0] * x[0] + a[0][1] * x[1], a[1][0] * x[0] + a[1][1] * x[1]]
+}
+
+impl Ctrl {
+    fn new(c: &Canceller) -> Result<Option<Ctrl>> {
+        Ok(match c {
+            Canceller::Bypass => None,
+            Canceller::Forward => Some(Ctrl::Forward),
+            Canceller::Filter(k) => {
+                check_2x2(k, "K")?;
+                let n = k.order();
+                Some(Ctrl::Filter { a: Fm::from_m(&k.a), b: Fm::from_m(&k.b), c: Fm::from_m(&k.c), d: Fm::from_m(&k.d), x: vec![0.0; n], tmp: vec![0.0; n] })
+            }
+            Canceller::InternalModel { q, g22 } => {
+                check_2x2(q, "Q")?;
+                check_2x2(g22, "G22 model")?;
+                let (qd, gd) = (Fm::from_m(&q.d), Fm::from_m(&g22.d));
+                let qdgd = mul22(mat2(&qd), mat2(&gd));
+                let minv = inv2([[1.0 + qdgd[0][0], qdgd[0][1]], [qdgd[1][0], 1.0 + qdgd[1][1]]], "internal model (I + D_Q D_G)")?;
+                let dk = mul22(minv, mat2(&qd));
+                Some(Ctrl::Im {
+                    qa: Fm::from_m(&q.a),
+                    qb: Fm::from_m(&q.b),
+                    qc: Fm::from_m(&q.c),
+                    qd,
+                    qx: vec![0.0; q.order()],
+                    ga: Fm::from_m(&g22.a),
+                    gb: Fm::from_m(&g22.b),
+                    gc: Fm::from_m(&g22.c),
+                    gd,
+                    gx: vec![0.0; g22.order()],
+                    minv,
+                    dk,
+                    tmp: vec![0.0; q.order().max(g22.order())],
+                })
+            }
+        })
+    }
+
+    /// (u0, Dk) with u_d = u0 + Dk y_d.
+    #[inline]
+    fn affine(&self) -> ([f64; 2], [[f64; 2]; 2]) {
+        match self {
+            Ctrl::Forward => ([0.0; 2], [[1.0, 0.0], [0.0, 1.0]]),
+            Ctrl::Filter { c, d, x, .. } => (c.mul2(x), mat2(d)),
+            Ctrl::Im { qc, qd, qx, gc, gx, minv, dk, .. } => {
+                let a = qc.mul2(qx);
+                let g = gc.mul2(gx);
+                let dg = qd.mul2(&g);
+                (mv2(*minv, [a[0] - dg[0], a[1] - dg[1]]), *dk)
+            }
+        }
+    }
+
+    /// State update once y_d and u_d of the period are known.
+    #[inline]
+    fn update(&mut self, y: [f64; 2], u: [f64; 2]) {
+        match self {
+            Ctrl::Forward => {}
+            Ctrl::Filter { a, b, x, tmp, .. } => {
+                tmp.iter_mut().for_each(|t| *t = 0.0);
+                a.mul_add(x, tmp);
+                b.mul_add(&y, tmp);
+                std::mem::swap(x, tmp);
+            }
+            Ctrl::Im { qa, qb, qx, ga, gb, gc, gd, gx, tmp, .. } => {
+                let mut e = y;
+                let g = gc.mul2(gx);
+                let gdu = gd.mul2(&u);
+                e[0] -= g[0] + gdu[0];
+                e[1] -= g[1] + gdu[1];
+                let nq = qx.len();
+                tmp[..nq].iter_mut().for_each(|t| *t = 0.0);
+                qa.mul_add(qx, &mut tmp[..nq]);
+                qb.mul_add(&e, &mut tmp[..nq]);
+                qx.copy_from_slice(&tmp[..nq]);
+                let ng = gx.len();
+                tmp[..ng].iter_mut().for_each(|t| *t = 0.0);
+                ga.mul_add(gx, &mut tmp[..ng]);
+                gb.mul_add(&u, &mut tmp[..ng]);
+                gx.copy_from_slice(&tmp[..ng]);
+            }
+        }
+    }
+
+    fn state_len(&self) -> usize {
+        match self {
+            Ctrl::Forward => 0,
+            Ctrl::Filter { x, .. } => x.len(),
+            Ctrl::Im { qx, gx, .. } => qx.len() + gx.len(),
+        }
+    }
+    fn state(&self) -> Vec<f64> {
+        match self {
+            Ctrl::Forward => vec![],
+            Ctrl::Filter { x, .. } => x.clone(),
+            Ctrl::Im { qx, gx, .. } => qx.iter().chain(gx.iter()).cloned().collect(),
+        }
+    }
+    fn set_state(&mut self, s: &[f64]) {
+        match self {
+            Ctrl::Forward => {}
+            Ctrl::Filter { x, .. } => x.copy_from_slice(s),
+            Ctrl::Im { qx, gx, .. } => {
+                let nq = qx.len();
+                qx.copy_from_slice(&s[..nq]);
+                gx.copy_from_slice(&s[nq..]);
+            }
+        }
+    }
+}
+
+/// One piece of a period between two events.
+#[derive(Clone, Debug)]
+struct Seg {
+    /// offset into the period
+    #[allow(dead_code)]
+    start: f64,
+    mats: Arc<StepMats>,
+    /// index of the v interval (within the period) the segment lies in
+    vi: usize,
+    /// offset of the segment start from the start of that v interval
+    v_off: f64,
+    /// index of the receiver bin (within the period)
+    ri: usize,
+    /// whether u_del is already the newer value (start >= phase)
+    after_phase: bool,
+}
+
+/// The received baseband over some whole periods: `per_period` intervals of length
+/// h / per_period each, on which v(t) = start[i] + (t - t_i) slope[i] (slope empty: zero-order hold).
+#[derive(Clone, Copy, Debug)]
+pub struct Waveform<'a> {
+    pub per_period: usize,
+    pub start: &'a [[f64; 2]],
+    pub slope: &'a [[f64; 2]],
+}
+
+impl Waveform<'_> {
+    pub fn periods(&self) -> usize {
+        self.start.len() / self.per_period
+    }
+    #[inline]
+    fn slope_at(&self, i: usize) -> [f64; 2] {
+        if self.slope.is_empty() {
+            [0.0; 2]
+        } else {
+            self.slope[i]
+        }
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunStatus {
+    Ok,
+    /// the loop blew up at period `period`: `why`
+    Diverged { period: u64, why: String },
+}
+
+/// Timing of the grids the simulator works on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grids {
+    /// v intervals per period h
+    pub v_per_period: usize,
+    /// terminal integrate-and-dump bins per period h
+    pub rx_per_period: usize,
+}
+
+/// The closed-loop simulator. Feed it v chunk by chunk ([`LoopSim::run`]); it returns the exact
+/// integral of u over each terminal bin.
+pub struct LoopSim {
+    pub params: RelayParams,
+    pub grids: Grids,
+    analog: AnalogRelay,
+    delay: HeldDelay,
+    ctrl: Option<Ctrl>,
+    segs: Vec<Seg>,
+    x: Vec<f64>,
+    scratch: Vec<f64>,
+    /// L = 0 with y feeding through u_del: y_d[n] depends on u_d[n]
+    algebraic: Option<[[f64; 2]; 2]>,
+    period: u64,
+    status: RunStatus,
+    /// largest |u_d| seen
+    pub peak_u: f64,
+}
+
+impl LoopSim {
+    /// `params` is the TRUE relay (a2, r, L, f, F, P); `canceller` what runs in the DSP.
+    pub fn new(params: &RelayParams, canceller: &Canceller, grids: Grids) -> Result<LoopSim> {
+        if grids.v_per_period == 0 || grids.rx_per_period == 0 {
+            return Err(Error::param("grids", "v and terminal grids need at least one interval a period"));
+        }
+        let mut analog = AnalogRelay::new(params)?;
+        let delay = HeldDelay::new(params.h, params.l)?;
+        let ctrl = Ctrl::new(canceller)?;
+        let h = params.h;
+        // event offsets within a period
+        let mut cuts: Vec<f64> = vec![0.0];
+        if delay.phase > 0.0 {
+            cuts.push(delay.phase);
+        }
+        if analog.v_drives_state() {
+            for j in 1..grids.v_per_period {
+                cuts.push(j as f64 * h / grids.v_per_period as f64);
+            }
+        }
+        for j in 1..grids.rx_per_period {
+            cuts.push(j as f64 * h / grids.rx_per_period as f64);
+        }
+        cuts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        cuts.dedup_by(|a, b| (*a - *b).abs() < 1e-12 * h);
+        let mut segs = Vec::with_capacity(cuts.len());
+        for (k, &s) in cuts.iter().enumerate() {
+            let e = if k + 1 < cuts.len() { cuts[k + 1] } else { h };
+            // lengths rounded to 1e-13 h so equal lengths share one cache entry
+            let len = ((e - s) / h * 1e13).round() / 1e13 * h;
+            let mats = analog.mats(len)?;
+            let dv = h / grids.v_per_period as f64;
+            let mid = s + 0.5 * len;
+            let vi = ((mid / dv) as usize).min(grids.v_per_period - 1);
+            let ri = ((mid / (h / grids.rx_per_period as f64)) as usize).min(grids.rx_per_period - 1);
+            segs.push(Seg { start: s, mats, vi, v_off: s - vi as f64 * dv, ri, after_phase: s + 1e-12 * h >= delay.phase });
+        }
+        let algebraic = if delay.at_sample().is_none() && analog.y_feeds_through_u_del() { Some(mat2(analog.dy_ud())) } else { None };
+        let n = analog.n_states();
+        Ok(LoopSim {
+            params: params.clone(),
+            grids,
+            analog,
+            delay,
+            ctrl,
+            segs,
+            x: vec![0.0; n],
+            scratch: vec![0.0; n],
+            algebraic,
+            period: 0,
+            status: RunStatus::Ok,
+            peak_u: 0.0,
+        })
+    }
+
+    pub fn status(&self) -> &RunStatus {
+        &self.status
+    }
+    pub fn is_bypass(&self) -> bool {
+        self.ctrl.is_none()
+    }
+    /// Number of analog sub-steps per period (events within a period).
+    pub fn steps_per_period(&self) -> usize {
+        self.segs.len()
+    }
+
+    /// One sampling instant: y_d[n], then u_d[n]. Returns (y_d, u_d).
+    #[inline]
+    fn sample(&mut self, v_now: [f64; 2]) -> ([f64; 2], [f64; 2]) {
+        let ctrl = self.ctrl.as_mut().expect("sample() needs a loop");
+        let (u0, dk) = ctrl.affine();
+        let (y, u) = match self.delay.at_sample() {
+            Some(ud) => {
+                let y = self.analog.y(&self.x, v_now, ud);
+                let u = mv2(dk, y);
+                (y, [u0[0] + u[0], u0[1] + u[1]])
+            }
+            None => {
+                // y = y0 + D u_d[n] (zero D unless F and P have feedthrough)
+                let y0 = self.analog.y(&self.x, v_now, [0.0; 2]);
+                match self.algebraic {
+                    None => {
+                        let u = mv2(dk, y0);
+                        (y0, [u0[0] + u[0], u0[1] + u[1]])
+                    }
+                    Some(dyu) => {
+                        // u = u0 + Dk (y0 + dyu u)  =>  (I - Dk dyu) u = u0 + Dk y0
+                        let kd = mul22(dk, dyu);
+                        let m = [[1.0 - kd[0][0], -kd[0][1]], [-kd[1][0], 1.0 - kd[1][1]]];
+                        let rhs = mv2(dk, y0);
+                        let rhs = [u0[0] + rhs[0], u0[1] + rhs[1]];
+                        let u = match inv2(m, "L = 0 loop") {
+                            Ok(mi) => mv2(mi, rhs),
+                            Err(_) => [f64::NAN; 2],
+                        };
+                        let yu = mv2(dyu, u);
+                        ([y0[0] + yu[0], y0[1] + yu[1]], u)
+                    }
+                }
+            }
+        };
+        ctrl.update(y, u);
+        (y, u)
+    }
+
+    /// Runs the loop over the whole periods of `v`, appending the exact integral of u over each
+    /// terminal bin (`rx_per_period` a period) to `out`. After a divergence it appends nothing
+    /// more and [`LoopSim::status`] says where and why.
+    pub fn run(&mut self, v: &Waveform, out: &mut Vec<[f64; 2]>) -> Result<&RunStatus> {
+        if v.per_period != self.grids.v_per_period {
+            return Err(Error::param("v", format!("waveform has {} intervals a period, the simulator was set up for {}", v.per_period, self.grids.v_per_period)));
+        }
+        if !v.slope.is_empty() && v.slope.len() != v.start.len() {
+            return Err(Error::param("v", "slope and start lengths differ"));
+        }
+        if self.status != RunStatus::Ok {
+            return Ok(&self.status);
+        }
+        let mr = self.grids.rx_per_period;
+        let mv = self.grids.v_per_period;
+        let periods = v.periods();
+        out.reserve(periods * mr);
+        if self.ctrl.is_none() {
+            // ideal relay: u = v, integrated exactly over the bins
+            let dv = self.params.h / mv as f64;
+            let dr = self.params.h / mr as f64;
+            for p in 0..periods {
+                let base = out.len();
+                out.resize(base + mr, [0.0; 2]);
+                // cuts = union of both grids
+                let mut i = 0;
+                let mut j = 0;
+                let mut t = 0.0;
+                while i < mv && j < mr {
+                    let ev = (i + 1) as f64 * dv;
+                    let er = (j + 1) as f64 * dr;
+                    let e = ev.min(er);
+                    let k = p * mv + i;
+                    let (a, s) = (v.start[k], v.slope_at(k));
+                    let (t0, t1) = (t - i as f64 * dv, e - i as f64 * dv);
+                    for c in 0..2 {
+                        out[base + j][c] += a[c] * (t1 - t0) + 0.5 * s[c] * (t1 * t1 - t0 * t0);
+                    }
+                    t = e;
+                    if (ev - e).abs() < 1e-12 * dv {
+                        i += 1;
+                    }
+                    if (er - e).abs() < 1e-12 * dr {
+                        j += 1;
+                    }
+                }
+            }
+            self.period += periods as u64;
+            return Ok(&self.status);
+        }
+        let segs = std::mem::take(&mut self.segs);
+        for p in 0..periods {
+            let v_now = v.start[p * mv];
+            let (y, u) = self.sample(v_now);
+            let mag = u[0].abs().max(u[1].abs()).max(y[0].abs()).max(y[1].abs());
+            if !(mag <= DIVERGENCE_LIMIT) {
+                self.status = RunStatus::Diverged {
+                    period: self.period,
+                    why: if mag.is_finite() { format!("|signal| = {mag:.3e} exceeds {DIVERGENCE_LIMIT:.0e}") } else { "a signal stopped being finite".into() },
+                };
+                break;
+            }
+            self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs());
+            self.delay.push(u);
+            let (ud_before, ud_after) = (self.delay.back(self.delay.q + 1), self.delay.back(self.delay.q));
+            let base = out.len();
+            out.resize(base + mr, [0.0; 2]);
+            for s in &segs {
+                let k = p * mv + s.vi;
+                let slope = v.slope_at(k);
+                let a = v.start[k];
+                let inp = AnalogInput {
+                    v: [a[0] + slope[0] * s.v_off, a[1] + slope[1] * s.v_off],
+                    v_slope: slope,
+                    u_now: u,
+                    u_del: if s.after_phase { ud_after } else { ud_before },
+                };
+                let int = self.analog.apply(&s.mats, &mut self.x, &inp, &mut self.scratch);
+                let o = &mut out[base + s.ri];
+                o[0] += int.u[0];
+                o[1] += int.u[1];
+            }
+            self.period += 1;
+        }
+        self.segs = segs;
+        Ok(&self.status)
+    }
+
+    /// The full loop state [analog x; delay line; canceller state] at a period boundary.
+    pub fn state(&self) -> Vec<f64> {
+        let mut s = self.x.clone();
+        s.extend(self.delay.to_vec());
+        if let Some(c) = &self.ctrl {
+            s.extend(c.state());
+        }
+        s
+    }
+    pub fn set_state(&mut self, s: &[f64]) {
+        let n = self.x.len();
+        let nd = self.delay.len();
+        self.x.copy_from_slice(&s[..n]);
+        self.delay.set_from(&s[n..n + nd]);
+        if let Some(c) = &mut self.ctrl {
+            c.set_state(&s[n + nd..]);
+        }
+    }
+    pub fn state_len(&self) -> usize {
+        self.x.len() + self.delay.len() + self.ctrl.as_ref().map_or(0, |c| c.state_len())
+    }
+
+    /// The exact one-period map of the autonomous loop (v = 0): s[n+1] = Phi s[n].
+    pub fn period_map(&self) -> Result<M> {
+        let n = self.state_len();
+        let mut sim = LoopSim { segs: self.segs.clone(), analog: self.analog.clone(), ..self.clone_shallow() };
+        let mv = self.grids.v_per_period;
+        let zeros = vec![[0.0; 2]; mv];
+        let w = Waveform { per_period: mv, start: &zeros, slope: &[] };
+        let mut phi = la::zeros(n, n);
+        let mut e = vec![0.0; n];
+        let mut sink = Vec::new();
+        for j in 0..n {
+            e.iter_mut().for_each(|x| *x = 0.0);
+            e[j] = 1.0;
+            sim.set_state(&e);
+            sim.status = RunStatus::Ok;
+            sink.clear();
+            sim.run(&w, &mut sink)?;
+            let s = sim.state();
+            for i in 0..n {
+                phi[(i, j)] = s[i];
+            }
+        }
+        Ok(phi)
+    }
+
+    /// Spectral radius of the one-period map: the loop is stable iff this is < 1.
+    /// The ideal relay has no loop (0).
+    pub fn spectral_radius(&self) -> Result<f64> {
+        if self.ctrl.is_none() {
+            return Ok(0.0);
+        }
+        let phi = self.period_map()?;
+        if !la::all_finite(&phi) {
+            return Ok(f64::INFINITY);
+        }
+        la::spectral_radius(&phi)
+    }
+
+    fn clone_shallow(&self) -> LoopSim {
+        LoopSim {
+            params: self.params.clone(),
+            grids: self.grids,
+            analog: self.analog.clone(),
+            delay: self.delay.clone(),
+            ctrl: self.ctrl.clone(),
+            segs: self.segs.clone(),
+            x: self.x.clone(),
+            scratch: self.scratch.clone(),
+            algebraic: self.algebraic,
+            period: self.period,
+            status: self.status.clone(),
+            peak_u: self.peak_u,
+        }
+    }
+}
+
+/// The exact sampled loop-back model G22: u_d[n] -> y_d[n] with v = 0 (states: the analog
+/// state at n h and the delay line of past u_d). This is what a canceller's internal model
+/// must reproduce; for F = I and L = q h it is y_d[n] = alpha A_L u(n h - L).
+pub fn sampled_g22(params: &RelayParams) -> Result<Dss> {
+    let mut analog = AnalogRelay::new(params)?;
+    let mut delay = HeldDelay::new(params.h, params.l)?;
+    let na = analog.n_states();
+    let nd = delay.len();
+    let n = na + nd;
+    let h = params.h;
+    let mut lens = vec![];
+    if delay.phase > 0.0 {
+        lens.push((0.0, delay.phase));
+        lens.push((delay.phase, h - delay.phase));
+    } else {
+        lens.push((0.0, h));
+    }
+    let mats: Vec<(f64, Arc<StepMats>)> = lens.iter().map(|&(s, l)| Ok((s, analog.mats(l)?))).collect::<Result<_>>()?;
+    let mut scratch = vec![0.0; na];
+    // column j of [A B; C D] from unit vector j of [state; u_d]
+    let mut a = la::zeros(n, n);
+    let mut b = la::zeros(n, 2);
+    let mut c = la::zeros(2, n);
+    let mut d = la::zeros(2, 2);
+    for j in 0..n + 2 {
+        let mut st = vec![0.0; n + 2];
+        st[j] = 1.0;
+        let mut x = st[..na].to_vec();
+        delay.set_from(&st[na..n]);
+        let ud = [st[n], st[n + 1]];
+        let y = match delay.at_sample() {
+            Some(del) => analog.y(&x, [0.0; 2], del),
+            None => analog.y(&x, [0.0; 2], ud),
+        };
+        delay.push(ud);
+        for (s, m) in &mats {
+            let inp = AnalogInput { u_now: ud, u_del: delay.at_offset(*s), ..Default::default() };
+            analog.apply(m, &mut x, &inp, &mut scratch);
+        }
+        let next: Vec<f64> = x.iter().cloned().chain(delay.to_vec()).collect();
+        for i in 0..n {
+            if j < n {
+                a[(i, j)] = next[i];
+            } else {
+                b[(i, j - n)] = next[i];
+            }
+        }
+        for i in 0..2 {
+            if j < n {
+                c[(i, j)] = y[i];
+            } else {
+                d[(i, j - n)] = y[i];
+            }
+        }
+    }
+    Dss::new(a, b, c, d, "sampled G22")
+}
+
+/// The internal-model canceller as one state-space K(z) = Q (I + G22hat Q)^{-1}: states
+/// [x_Q, x_G]; e = y - C_G x_G - D_G u, u = C_Q x_Q + D_Q e.
+pub fn internal_model_as_k(q: &Dss, g22: &Dss) -> Result<Dss> {
+    let (nq, ng) = (q.order(), g22.order());
+    let m = la::inv(&(la::eye(2) + &q.d * &g22.d), "internal model (I + D_Q D_G)")?;
+    // u = M (C_Q x_Q - D_Q C_G x_G + D_Q y)
+    let u_xq = &m * &q.c;
+    let u_xg = la::scale(-1.0, &(&m * &q.d * &g22.c));
+    let u_y = &m * &q.d;
+    // e = y - C_G x_G - D_G u
+    let e_xq = la::scale(-1.0, &(&g22.d * &u_xq));
+    let e_xg = la::scale(-1.0, &g22.c) - &g22.d * &u_xg;
+    let e_y = la::eye(2) - &g22.d * &u_y;
+    let a = la::vcat(&[
+        &la::hcat(&[&(&q.a + &q.b * &e_xq), &(&q.b * &e_xg)]),
+        &la::hcat(&[&(&g22.b * &u_xq), &(&g22.a + &g22.b * &u_xg)]),
+    ]);
+    let b = la::vcat(&[&(&q.b * &e_y), &(&g22.b * &u_y)]);
+    let c = la::hcat(&[&u_xq, &u_xg]);
+    let _ = (nq, ng);
+    Dss::new(a, b, c, u_y, "K = Q (I + G22 Q)^-1")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Pulse;
+
+    fn grids() -> Grids {
+        Grids { v_per_period: 1, rx_per_period: 1 }
+    }
+
+    #[test]
+    fn no_canceller_at_paper_gain_is_unstable() {
+        let p = RelayParams::preset(Pulse::Square);
+        let sim = LoopSim::new(&p, &Canceller::Forward, grids()).unwrap();
+        let rho = sim.spectral_radius().unwrap();
+        // y_d[n] = v(nh) + 300 u_d[n-2] (P settles within e^-1000): rho = sqrt(300)
+        assert!((rho - 300f64.sqrt()).abs() < 1e-6, "rho = {rho}");
+    }
+
+    #[test]
+    fn sample_inverse_is_stable_and_reproduces_samples() {
+        let p = RelayParams::preset(Pulse::Square);
+        let k = Canceller::sample_inverse(&p).unwrap();
+        let mut sim = LoopSim::new(&p, &k, grids()).unwrap();
+        let rho = sim.spectral_radius().unwrap();
+        // nilpotent in exact arithmetic; eigenvalues of nilpotent Jordan blocks come out ~eps^(1/k)
+        assert!(rho < 1e-2, "rho = {rho}");
+        let v: Vec<[f64; 2]> = (0..50).map(|i| [(i as f64 * 0.37).sin(), (i as f64 * 0.11).cos()]).collect();
+        let mut out = vec![];
+        sim.run(&Waveform { per_period: 1, start: &v, slope: &[] }, &mut out).unwrap();
+        // u_d[n] = v(nh): the integral of u over [nh, (n+1)h) is v[n] up to P's 1e-3 lag
+        for i in 1..50 {
+            let want = v[i][0] - (v[i][0] - v[i - 1][0]) * 1e-3;
+            assert!((out[i][0] - want).abs() < 1e-9, "{i}: {} vs {want}", out[i][0]);
+        }
+    }
+
+    #[test]
+    fn g22_of_paper_plant_is_a_two_step_delay() {
+        let p = RelayParams::preset(Pulse::Square);
+        let g = sampled_g22(&p).unwrap();
+        // impulse response: y[2] = 300 (u(1) = 1 - e^-1000 ~ 1), y[3] = 300 e^-1000 ~ 0
+        let mut x = vec![0.0; g.order()];
+        let mut ys = vec![];
+        for k in 0..5 {
+            let u = if k == 0 { [1.0, 0.0] } else { [0.0, 0.0] };
+            let xm = la::from_rows(&x.iter().map(|&v| vec![v]).collect::<Vec<_>>());
+            let um = la::from_rows(&[vec![u[0]], vec![u[1]]]);
+            let y = &g.c * &xm + &g.d * &um;
+            ys.push(y[(0, 0)]);
+            let xn = &g.a * &xm + &g.b * &um;
+            x = (0..g.order()).map(|i| xn[(i, 0)]).collect();
+        }
+        assert!(ys[0].abs() < 1e-12 && ys[1].abs() < 1e-12 && (ys[2] - 300.0).abs() < 1e-9 && ys[3].abs() < 1e-9, "{ys:?}");
+    }
+}
