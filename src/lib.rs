@@ -10,5 +10,7 @@ pub mod linalg;
 pub mod lti;
 pub mod plant;
 pub mod sim;
+pub mod ofdm;
+pub mod ber;
 
 pub use error::{Error, Result};

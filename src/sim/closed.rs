@@ -343,6 +343,11 @@ impl LoopSim {
     pub fn status(&self) -> &RunStatus {
         &self.status
     }
+    /// Whether the run depends on v between the sampling instants: the ideal relay (u = v)
+    /// and an F with states do; with a static F only v(n h) reaches the loop.
+    pub fn needs_intersample_v(&self) -> bool {
+        self.ctrl.is_none() || self.analog.v_drives_state()
+    }
     pub fn is_bypass(&self) -> bool {
         self.ctrl.is_none()
     }

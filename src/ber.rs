@@ -1,0 +1,294 @@
+//! One BER point: OFDM transmitter -> noise at the antenna -> the exact sampled-data relay loop
+//! -> terminal receiver, with the bit-error count, its exact 95 % confidence interval
+//! (Clopper-Pearson) and the loop's stability verdict.
+
+use crate::error::{Error, Result};
+use crate::ofdm::{self, NoiseModel, Receiver, Rng, Transmitter, WaveGen, SUBCARRIERS};
+use crate::plant::{Pulse, RelayParams};
+use crate::sim::closed::{Canceller, Grids, LoopSim, RunStatus};
+use serde::Serialize;
+
+/// What to simulate at one point.
+#[derive(Clone, Debug)]
+pub struct BerSpec {
+    pub pulse: Pulse,
+    pub noise: NoiseModel,
+    pub ebn0_db: f64,
+    /// BPSK symbols (= bits) wanted; rounded up to whole OFDM blocks of 64
+    pub symbols: usize,
+    pub seed: u64,
+    /// stream id: points of one experiment use distinct ids, so they are independent
+    pub stream: u64,
+    /// terminal timing offset, in h
+    pub rx_delay: f64,
+    /// terminal integrate-and-dump bins a period (None: 1 for square, 8 for RRC)
+    pub rx_per_period: Option<usize>,
+}
+
+impl BerSpec {
+    pub fn new(pulse: Pulse, ebn0_db: f64, symbols: usize, seed: u64) -> BerSpec {
+        BerSpec { pulse, noise: NoiseModel::BandLimited, ebn0_db, symbols, seed, stream: 0, rx_delay: 0.0, rx_per_period: None }
+    }
+    pub fn rx_bins(&self) -> usize {
+        self.rx_per_period.unwrap_or(match self.pulse {
+            Pulse::Square => 1,
+            Pulse::Rrc => 8,
+        })
+    }
+}
+
+/// The result of one point, as printed by `sdrelay ber --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BerResult {
+    pub pulse: String,
+    pub noise: String,
+    pub ebn0_db: f64,
+    pub a2: f64,
+    pub canceller: String,
+    pub bits: u64,
+    pub errors: u64,
+    /// None when the loop diverged
+    pub ber: Option<f64>,
+    /// Clopper-Pearson 95 % interval [low, high]
+    pub ci95: Option<[f64; 2]>,
+    /// Q(sqrt(2 Eb/N0))
+    pub ideal: f64,
+    pub diverged: bool,
+    /// spectral radius of the exact one-period map of the loop (< 1: stable)
+    pub spectral_radius: f64,
+    pub divergence: Option<String>,
+    pub seed: u64,
+    pub stream: u64,
+    pub periods: u64,
+}
+
+impl BerResult {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("plain data serialises")
+    }
+}
+
+/// Simulates one point. `true_params` is the relay as it really is (a2, r, L, ...);
+/// `canceller` is what runs in it (designed for possibly other values).
+pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpec) -> Result<BerResult> {
+    if !spec.ebn0_db.is_finite() {
+        return Err(Error::param("ebn0", "must be finite"));
+    }
+    if spec.symbols == 0 {
+        return Err(Error::param("symbols", "must be at least 1"));
+    }
+    let blocks = spec.symbols.div_ceil(SUBCARRIERS);
+    let sigma = ofdm::sigma_of(spec.ebn0_db);
+    let mut rng_bits = Rng::new(spec.seed, 2 * spec.stream);
+    let mut rng_noise = Rng::new(spec.seed, 2 * spec.stream + 1);
+    let tx = Transmitter::new(blocks, &mut rng_bits);
+    let mut xs = tx.x.clone();
+    if spec.noise == NoiseModel::BandLimited {
+        for x in xs.iter_mut() {
+            x[0] += sigma * rng_noise.normal();
+            x[1] += sigma * rng_noise.normal();
+        }
+    }
+    let rx_pp = spec.rx_bins();
+    // does the loop need v between the samples?
+    let probe = LoopSim::new(true_params, canceller, Grids { v_per_period: 1, rx_per_period: rx_pp })?;
+    let intersample = probe.needs_intersample_v();
+    let (mv, foh) = if !intersample {
+        (1, false)
+    } else {
+        match (spec.pulse, spec.noise) {
+            (Pulse::Square, NoiseModel::BandLimited) => (1, false),
+            (Pulse::Square, NoiseModel::Wideband { per_period }) => (per_period, false),
+            (Pulse::Rrc, NoiseModel::BandLimited) => (8, true),
+            (Pulse::Rrc, NoiseModel::Wideband { per_period }) => (per_period.max(8), true),
+        }
+    };
+    let mut sim = if mv == 1 { probe } else { LoopSim::new(true_params, canceller, Grids { v_per_period: mv, rx_per_period: rx_pp })? };
+    let rho = sim.spectral_radius()?;
+    let name = canceller.name().to_string();
+    let mut res = BerResult {
+        pulse: spec.pulse.name().into(),
+        noise: spec.noise.name(),
+        ebn0_db: spec.ebn0_db,
+        a2: true_params.a2,
+        canceller: name,
+        bits: (blocks * SUBCARRIERS) as u64,
+        errors: 0,
+        ber: None,
+        ci95: None,
+        ideal: ofdm::ideal_ber(spec.ebn0_db),
+        diverged: false,
+        spectral_radius: rho,
+        divergence: None,
+        seed: spec.seed,
+        stream: spec.stream,
+        periods: 0,
+    };
+    if !(rho < 1.0) {
+        res.diverged = true;
+        res.divergence = Some(format!("unstable loop: spectral radius of the one-period map {rho:.6} >= 1"));
+        return Ok(res);
+    }
+    let mut wave = WaveGen::new(spec.pulse, &xs, mv, foh, spec.noise, sigma, rng_noise)?;
+    let mut rx = Receiver::new(spec.pulse, rx_pp, spec.rx_delay)?;
+    let total = wave.total_periods() + rx.tail_periods();
+    let n_sym = xs.len();
+    let chunk = 2400;
+    let (mut start, mut slope, mut bins) = (Vec::new(), Vec::new(), Vec::new());
+    let mut done = 0;
+    while done < total {
+        let p = chunk.min(total - done);
+        wave.next(p, &mut start, &mut slope);
+        bins.clear();
+        let st = sim.run(&crate::sim::closed::Waveform { per_period: mv, start: &start, slope: &slope }, &mut bins)?;
+        if let RunStatus::Diverged { period, why } = st {
+            res.diverged = true;
+            res.divergence = Some(format!("diverged at period {period}: {why}"));
+            return Ok(res);
+        }
+        rx.push(&bins, n_sym);
+        done += p;
+    }
+    res.periods = done as u64;
+    if rx.decided.len() != tx.bits.len() {
+        return Err(Error::numerical(format!("receiver decided {} of {} bits", rx.decided.len(), tx.bits.len())));
+    }
+    let errors = rx.decided.iter().zip(&tx.bits).filter(|(a, b)| a != b).count() as u64;
+    res.errors = errors;
+    res.ber = Some(errors as f64 / res.bits as f64);
+    res.ci95 = Some(clopper_pearson(errors, res.bits, 0.95));
+    Ok(res)
+}
+
+// --- exact binomial confidence interval --------------------------------------------------------
+
+fn ln_gamma(x: f64) -> f64 {
+    // Lanczos, g = 7, n = 9
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (i, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+fn beta_cf(a: f64, b: f64, x: f64) -> f64 {
+    // Lentz's continued fraction for the incomplete beta (Numerical Recipes 6.4)
+    let tiny = 1e-300;
+    let (qab, qap, qam) = (a + b, a + 1.0, a - 1.0);
+    let mut c = 1.0;
+    let mut d = 1.0 - qab * x / qap;
+    if d.abs() < tiny {
+        d = tiny;
+    }
+    d = 1.0 / d;
+    let mut h = d;
+    for m in 1..10000 {
+        let m = m as f64;
+        let m2 = 2.0 * m;
+        let aa = m * (b - m) * x / ((qam + m2) * (a + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < tiny {
+            d = tiny;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < tiny {
+            c = tiny;
+        }
+        d = 1.0 / d;
+        h *= d * c;
+        let aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2));
+        d = 1.0 + aa * d;
+        if d.abs() < tiny {
+            d = tiny;
+        }
+        c = 1.0 + aa / c;
+        if c.abs() < tiny {
+            c = tiny;
+        }
+        d = 1.0 / d;
+        let del = d * c;
+        h *= del;
+        if (del - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    h
+}
+
+/// Regularised incomplete beta I_x(a, b).
+pub fn inc_beta(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    let ln_front = ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln();
+    if x < (a + 1.0) / (a + b + 2.0) {
+        (ln_front.exp() * beta_cf(a, b, x) / a).clamp(0.0, 1.0)
+    } else {
+        (1.0 - ln_front.exp() * beta_cf(b, a, 1.0 - x) / b).clamp(0.0, 1.0)
+    }
+}
+
+/// The p-quantile of Beta(a, b), by bisection to 1e-13 relative.
+pub fn beta_quantile(p: f64, a: f64, b: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..300 {
+        let mid = 0.5 * (lo + hi);
+        if inc_beta(a, b, mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 1e-13 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Exact (Clopper-Pearson) two-sided interval for k errors in n bits at `level` (e.g. 0.95).
+pub fn clopper_pearson(k: u64, n: u64, level: f64) -> [f64; 2] {
+    let alpha = 1.0 - level;
+    let (kf, nf) = (k as f64, n as f64);
+    let lo = if k == 0 { 0.0 } else { beta_quantile(alpha / 2.0, kf, nf - kf + 1.0) };
+    let hi = if k == n { 1.0 } else { beta_quantile(1.0 - alpha / 2.0, kf + 1.0, nf - kf) };
+    [lo, hi]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clopper_pearson_known_values() {
+        // R: binom.test(5, 100)$conf.int = 0.01643180 0.11283491
+        let [lo, hi] = clopper_pearson(5, 100, 0.95);
+        assert!((lo - 0.01643180).abs() < 1e-7 && (hi - 0.11283491).abs() < 1e-7, "{lo} {hi}");
+        // zero errors: upper = 1 - 0.025^(1/n)
+        let [lo, hi] = clopper_pearson(0, 57600, 0.95);
+        assert_eq!(lo, 0.0);
+        assert!((hi - (1.0 - 0.025f64.powf(1.0 / 57600.0))).abs() < 1e-10, "{hi}");
+        // large n
+        let [lo, hi] = clopper_pearson(4531, 57600, 0.95);
+        assert!(lo < 4531.0 / 57600.0 && hi > 4531.0 / 57600.0 && hi - lo < 0.005);
+    }
+}
