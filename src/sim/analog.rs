@@ -65,6 +65,10 @@ pub struct StepMats {
     pub iphi: Fm,
     pub igam: Fm,
     pub igam1: Fm,
+    /// everything in one matrix for the hot loop: [x(dt); int u] = fused [x0; c; v_slope]
+    /// ((n + 2) x (n + 8)); `fused_zoh` is the same without the slope columns
+    pub fused: Fm,
+    pub fused_zoh: Fm,
 }
 
 /// The analog relay loop (F, P, delayed P) with v as an input. See the module doc.
@@ -194,6 +198,18 @@ impl AnalogRelay {
         la::put(&mut g, or, os, &la::eye(2));
         let e = la::expm(&la::scale(dt, &g))?;
         let blk = |i: usize, j: usize, r: usize, c: usize| Fm::from_m(&la::block(&e, i, j, r, c));
+        // fused: rows x(dt) = [phi gam gam1], int u = cu [iphi igam igam1] + [0 | 0 du dt 0 | 0]
+        // (the augmented state's r block sits between c and v_slope; r(0) = 0, so skip it)
+        let cols = |row: usize| la::hcat(&[&la::block(&e, row, ox, n, n + 6), &la::block(&e, row, os, n, 2)]);
+        let top = cols(ox);
+        let mut bottom = &self.cu.to_m() * &cols(oxi);
+        for i in 0..2 {
+            for j in 0..2 {
+                bottom[(i, n + 2 + j)] += self.du.at(i, j) * dt;
+            }
+        }
+        let fused = la::vcat(&[&top, &bottom]);
+        let fused_zoh = la::block(&fused, 0, 0, n + 2, n + 6);
         Ok(StepMats {
             dt,
             phi: blk(ox, ox, n, n),
@@ -202,6 +218,8 @@ impl AnalogRelay {
             iphi: blk(oxi, ox, n, n),
             igam: blk(oxi, oc, n, 6),
             igam1: blk(oxi, os, n, 2),
+            fused: Fm::from_m(&fused),
+            fused_zoh: Fm::from_m(&fused_zoh),
         })
     }
 
@@ -209,37 +227,35 @@ impl AnalogRelay {
     /// the step. `scratch` must have length `n_states()`.
     #[inline]
     pub fn apply(&self, m: &StepMats, x: &mut [f64], inp: &AnalogInput, scratch: &mut [f64]) -> StepIntegrals {
-        let c = [inp.v[0], inp.v[1], inp.u_now[0], inp.u_now[1], inp.u_del[0], inp.u_del[1]];
-        // integral of x first (needs x0)
-        scratch.iter_mut().for_each(|s| *s = 0.0);
-        m.iphi.mul_add(x, scratch);
-        m.igam.mul_add(&c, scratch);
-        m.igam1.mul_add(&inp.v_slope, scratch);
-        let mut iu = self.cu.mul2(scratch);
-        let du = self.du.mul2(&inp.u_now);
-        iu[0] += du[0] * m.dt;
-        iu[1] += du[1] * m.dt;
-        // new state
-        let x0: [f64; 64];
+        let _ = scratch;
         let n = x.len();
-        if n <= 64 {
-            let mut tmp = [0.0; 64];
-            tmp[..n].copy_from_slice(x);
-            x0 = tmp;
-            x.iter_mut().for_each(|s| *s = 0.0);
-            m.phi.mul_add(&x0[..n], x);
-        } else {
-            let xv = x.to_vec();
-            x.iter_mut().for_each(|s| *s = 0.0);
-            m.phi.mul_add(&xv, x);
-        }
-        m.gam.mul_add(&c, x);
-        m.gam1.mul_add(&inp.v_slope, x);
+        let mut z = Vec::with_capacity(n + 8);
+        z.extend_from_slice(x);
+        z.extend_from_slice(&[inp.v[0], inp.v[1], inp.u_now[0], inp.u_now[1], inp.u_del[0], inp.u_del[1], inp.v_slope[0], inp.v_slope[1]]);
+        let mut o = vec![0.0; n + 2];
+        m.fused.mul_add(&z, &mut o);
+        x.copy_from_slice(&o[..n]);
         let h2 = 0.5 * m.dt * m.dt;
         StepIntegrals {
-            u: iu,
+            u: [o[n], o[n + 1]],
             v: [inp.v[0] * m.dt + inp.v_slope[0] * h2, inp.v[1] * m.dt + inp.v_slope[1] * h2],
         }
+    }
+
+    /// The hot-loop form of [`AnalogRelay::apply`]: `z` = [x; v; u_now; u_del; (v_slope)]
+    /// (length n + 6 for a zero-order-held v, n + 8 otherwise) is replaced in its first n
+    /// entries by x(dt); returns int u over the step.
+    #[inline]
+    pub fn apply_z(m: &StepMats, z: &mut [f64], o: &mut [f64]) -> [f64; 2] {
+        let n = o.len() - 2;
+        o.iter_mut().for_each(|v| *v = 0.0);
+        if z.len() == n + 6 {
+            m.fused_zoh.mul_add(z, o);
+        } else {
+            m.fused.mul_add(z, o);
+        }
+        z[..n].copy_from_slice(&o[..n]);
+        [o[n], o[n + 1]]
     }
 
     /// Convenience: exact step of length `dt` with the cache.

@@ -54,12 +54,19 @@ impl Canceller {
     }
 }
 
-/// Runtime form of a canceller: u_d = u0(state) + Dk y_d, then the state update.
+/// Runtime form of a canceller, the same for every kind: state xi,
+///   u_d = cu xi + du y_d,    xi+ = upd [xi; y_d; u_d].
+/// Filter: cu = C_K, du = D_K, upd = [A_K B_K 0]. Internal model (xi = [x_Q; x_G]):
+/// u = M (C_Q x_Q - D_Q C_G x_G + D_Q y) with M = (I + D_Q D_G)^-1, e = y - C_G x_G - D_G u,
+/// x_Q+ = A_Q x_Q + B_Q e, x_G+ = A_G x_G + B_G u. Forward: no state, du = I.
 #[derive(Clone, Debug)]
-enum Ctrl {
-    Forward,
-    Filter { a: Fm, b: Fm, c: Fm, d: Fm, x: Vec<f64>, tmp: Vec<f64> },
-    Im { qa: Fm, qb: Fm, qc: Fm, qd: Fm, qx: Vec<f64>, ga: Fm, gb: Fm, gc: Fm, gd: Fm, gx: Vec<f64>, minv: [[f64; 2]; 2], dk: [[f64; 2]; 2], tmp: Vec<f64> },
+struct Ctrl {
+    cu: Fm,
+    du: [[f64; 2]; 2],
+    upd: Fm,
+    /// [xi; y; u]
+    z: Vec<f64>,
+    tmp: Vec<f64>,
 }
 
 fn check_2x2(k: &Dss, name: &str) -> Result<()> {
@@ -86,6 +93,10 @@ fn mat2(m: &Fm) -> [[f64; 2]; 2] {
     [[m.at(0, 0), m.at(0, 1)], [m.at(1, 0), m.at(1, 1)]]
 }
 
+fn m22(m: [[f64; 2]; 2]) -> M {
+    la::from_rows(&[m[0].to_vec(), m[1].to_vec()])
+}
+
 fn mul22(a: [[f64; 2]; 2], b: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
     let mut o = [[0.0; 2]; 2];
     for i in 0..2 {
@@ -101,37 +112,33 @@ fn mv2(a: [[f64; 2]; 2], x: [f64; 2]) -> [f64; 2] {
 }
 
 impl Ctrl {
+    fn build(cu: M, du: M, upd: M) -> Ctrl {
+        let n = cu.ncols();
+        Ctrl { cu: Fm::from_m(&cu), du: mat2(&Fm::from_m(&du)), upd: Fm::from_m(&upd), z: vec![0.0; n + 4], tmp: vec![0.0; n] }
+    }
+
     fn new(c: &Canceller) -> Result<Option<Ctrl>> {
         Ok(match c {
             Canceller::Bypass => None,
-            Canceller::Forward => Some(Ctrl::Forward),
+            Canceller::Forward => Some(Ctrl::build(la::zeros(2, 0), la::eye(2), la::zeros(0, 4))),
             Canceller::Filter(k) => {
                 check_2x2(k, "K")?;
-                let n = k.order();
-                Some(Ctrl::Filter { a: Fm::from_m(&k.a), b: Fm::from_m(&k.b), c: Fm::from_m(&k.c), d: Fm::from_m(&k.d), x: vec![0.0; n], tmp: vec![0.0; n] })
+                let k = minreal(k);
+                Some(Ctrl::build(k.c.clone(), k.d.clone(), la::hcat(&[&k.a, &k.b, &la::zeros(k.order(), 2)])))
             }
             Canceller::InternalModel { q, g22 } => {
                 check_2x2(q, "Q")?;
                 check_2x2(g22, "G22 model")?;
-                let (qd, gd) = (Fm::from_m(&q.d), Fm::from_m(&g22.d));
-                let qdgd = mul22(mat2(&qd), mat2(&gd));
-                let minv = inv2([[1.0 + qdgd[0][0], qdgd[0][1]], [qdgd[1][0], 1.0 + qdgd[1][1]]], "internal model (I + D_Q D_G)")?;
-                let dk = mul22(minv, mat2(&qd));
-                Some(Ctrl::Im {
-                    qa: Fm::from_m(&q.a),
-                    qb: Fm::from_m(&q.b),
-                    qc: Fm::from_m(&q.c),
-                    qd,
-                    qx: vec![0.0; q.order()],
-                    ga: Fm::from_m(&g22.a),
-                    gb: Fm::from_m(&g22.b),
-                    gc: Fm::from_m(&g22.c),
-                    gd,
-                    gx: vec![0.0; g22.order()],
-                    minv,
-                    dk,
-                    tmp: vec![0.0; q.order().max(g22.order())],
-                })
+                let (q, g) = (minreal(q), minreal(g22));
+                let (nq, ng) = (q.order(), g.order());
+                let qdgd = mul22(mat2(&Fm::from_m(&q.d)), mat2(&Fm::from_m(&g.d)));
+                let m = m22(inv2([[1.0 + qdgd[0][0], qdgd[0][1]], [qdgd[1][0], 1.0 + qdgd[1][1]]], "internal model (I + D_Q D_G)")?);
+                let cu = la::hcat(&[&(&m * &q.c), &la::scale(-1.0, &(&m * &q.d * &g.c))]);
+                let du = &m * &q.d;
+                // x_Q+ = A_Q x_Q - B_Q C_G x_G + B_Q y - B_Q D_G u ;  x_G+ = A_G x_G + B_G u
+                let top = la::hcat(&[&q.a, &la::scale(-1.0, &(&q.b * &g.c)), &q.b, &la::scale(-1.0, &(&q.b * &g.d))]);
+                let bot = la::hcat(&[&la::zeros(ng, nq), &g.a, &la::zeros(ng, 2), &g.b]);
+                Some(Ctrl::build(cu, du, la::vcat(&[&top, &bot])))
             }
         })
     }
@@ -139,74 +146,78 @@ impl Ctrl {
     /// (u0, Dk) with u_d = u0 + Dk y_d.
     #[inline]
     fn affine(&self) -> ([f64; 2], [[f64; 2]; 2]) {
-        match self {
-            Ctrl::Forward => ([0.0; 2], [[1.0, 0.0], [0.0, 1.0]]),
-            Ctrl::Filter { c, d, x, .. } => (c.mul2(x), mat2(d)),
-            Ctrl::Im { qc, qd, qx, gc, gx, minv, dk, .. } => {
-                let a = qc.mul2(qx);
-                let g = gc.mul2(gx);
-                let dg = qd.mul2(&g);
-                (mv2(*minv, [a[0] - dg[0], a[1] - dg[1]]), *dk)
-            }
-        }
+        let n = self.tmp.len();
+        (self.cu.mul2(&self.z[..n]), self.du)
     }
 
     /// State update once y_d and u_d of the period are known.
     #[inline]
     fn update(&mut self, y: [f64; 2], u: [f64; 2]) {
-        match self {
-            Ctrl::Forward => {}
-            Ctrl::Filter { a, b, x, tmp, .. } => {
-                tmp.iter_mut().for_each(|t| *t = 0.0);
-                a.mul_add(x, tmp);
-                b.mul_add(&y, tmp);
-                std::mem::swap(x, tmp);
-            }
-            Ctrl::Im { qa, qb, qx, ga, gb, gc, gd, gx, tmp, .. } => {
-                let mut e = y;
-                let g = gc.mul2(gx);
-                let gdu = gd.mul2(&u);
-                e[0] -= g[0] + gdu[0];
-                e[1] -= g[1] + gdu[1];
-                let nq = qx.len();
-                tmp[..nq].iter_mut().for_each(|t| *t = 0.0);
-                qa.mul_add(qx, &mut tmp[..nq]);
-                qb.mul_add(&e, &mut tmp[..nq]);
-                qx.copy_from_slice(&tmp[..nq]);
-                let ng = gx.len();
-                tmp[..ng].iter_mut().for_each(|t| *t = 0.0);
-                ga.mul_add(gx, &mut tmp[..ng]);
-                gb.mul_add(&u, &mut tmp[..ng]);
-                gx.copy_from_slice(&tmp[..ng]);
-            }
+        let n = self.tmp.len();
+        if n == 0 {
+            return;
         }
+        self.z[n..].copy_from_slice(&[y[0], y[1], u[0], u[1]]);
+        self.tmp.iter_mut().for_each(|t| *t = 0.0);
+        self.upd.mul_add(&self.z, &mut self.tmp);
+        self.z[..n].copy_from_slice(&self.tmp);
     }
 
     fn state_len(&self) -> usize {
-        match self {
-            Ctrl::Forward => 0,
-            Ctrl::Filter { x, .. } => x.len(),
-            Ctrl::Im { qx, gx, .. } => qx.len() + gx.len(),
-        }
+        self.tmp.len()
     }
     fn state(&self) -> Vec<f64> {
-        match self {
-            Ctrl::Forward => vec![],
-            Ctrl::Filter { x, .. } => x.clone(),
-            Ctrl::Im { qx, gx, .. } => qx.iter().chain(gx.iter()).cloned().collect(),
-        }
+        self.z[..self.tmp.len()].to_vec()
     }
     fn set_state(&mut self, s: &[f64]) {
-        match self {
-            Ctrl::Forward => {}
-            Ctrl::Filter { x, .. } => x.copy_from_slice(s),
-            Ctrl::Im { qx, gx, .. } => {
-                let nq = qx.len();
-                qx.copy_from_slice(&s[..nq]);
-                gx.copy_from_slice(&s[nq..]);
-            }
-        }
+        let n = self.tmp.len();
+        self.z[..n].copy_from_slice(s);
     }
+}
+
+/// Removes the uncontrollable and unobservable parts of a discrete system (orthonormal block
+/// Krylov bases, relative tolerance 1e-10); the transfer function is unchanged. The exact
+/// sampled loop-back model, for one, carries P's state that y never sees.
+pub fn minreal(sys: &Dss) -> Dss {
+    fn krylov_basis(a: &M, b: &M) -> M {
+        let n = a.nrows();
+        let mut basis: Vec<Vec<f64>> = Vec::new();
+        let col = |m: &M, j: usize| (0..m.nrows()).map(|i| m[(i, j)]).collect::<Vec<f64>>();
+        let mut frontier: Vec<Vec<f64>> = (0..b.ncols()).map(|j| col(b, j)).collect();
+        while !frontier.is_empty() && basis.len() < n {
+            let mut next = Vec::new();
+            for mut v in frontier {
+                let norm0 = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if norm0 == 0.0 {
+                    continue;
+                }
+                for _ in 0..2 {
+                    for q in &basis {
+                        let d: f64 = q.iter().zip(&v).map(|(a, b)| a * b).sum();
+                        v.iter_mut().zip(q).for_each(|(x, qq)| *x -= d * qq);
+                    }
+                }
+                let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if norm > 1e-10 * norm0 && basis.len() < n {
+                    v.iter_mut().for_each(|x| *x /= norm);
+                    basis.push(v.clone());
+                    next.push(v);
+                }
+            }
+            frontier = next.iter().map(|v| (0..n).map(|i| (0..n).map(|j| a[(i, j)] * v[j]).sum()).collect()).collect();
+        }
+        M::from_fn(n, basis.len(), |i, j| basis[j][i])
+    }
+    if sys.order() == 0 {
+        return sys.clone();
+    }
+    let v = krylov_basis(&sys.a, &sys.b);
+    let (a, b, c) = (la::t(&v) * &sys.a * &v, la::t(&v) * &sys.b, &sys.c * &v);
+    if a.nrows() == 0 {
+        return Dss { a, b, c, d: sys.d.clone() };
+    }
+    let w = krylov_basis(&la::t(&a), &la::t(&c));
+    Dss { a: la::t(&w) * &a * &w, b: la::t(&w) * &b, c: &c * &w, d: sys.d.clone() }
 }
 
 /// One piece of a period between two events.
@@ -277,6 +288,8 @@ pub struct LoopSim {
     segs: Vec<Seg>,
     x: Vec<f64>,
     scratch: Vec<f64>,
+    scratch_z: Vec<f64>,
+    scratch_o: Vec<f64>,
     /// L = 0 with y feeding through u_del: y_d[n] depends on u_d[n]
     algebraic: Option<[[f64; 2]; 2]>,
     period: u64,
@@ -333,6 +346,8 @@ impl LoopSim {
             segs,
             x: vec![0.0; n],
             scratch: vec![0.0; n],
+            scratch_z: vec![0.0; n + 8],
+            scratch_o: vec![0.0; n + 2],
             algebraic,
             period: 0,
             status: RunStatus::Ok,
@@ -462,24 +477,113 @@ impl LoopSim {
             let (ud_before, ud_after) = (self.delay.back(self.delay.q + 1), self.delay.back(self.delay.q));
             let base = out.len();
             out.resize(base + mr, [0.0; 2]);
+            let n = self.x.len();
+            let foh = !v.slope.is_empty();
+            let zlen = if foh { n + 8 } else { n + 6 };
+            let mut zb = [0.0f64; 72];
+            let mut ob = [0.0f64; 66];
+            let (zb, ob): (&mut [f64], &mut [f64]) = if n <= 64 { (&mut zb[..zlen], &mut ob[..n + 2]) } else { (&mut self.scratch_z[..zlen], &mut self.scratch_o[..n + 2]) };
+            zb[..n].copy_from_slice(&self.x);
+            zb[n + 2..n + 4].copy_from_slice(&u);
             for s in &segs {
                 let k = p * mv + s.vi;
-                let slope = v.slope_at(k);
                 let a = v.start[k];
-                let inp = AnalogInput {
-                    v: [a[0] + slope[0] * s.v_off, a[1] + slope[1] * s.v_off],
-                    v_slope: slope,
-                    u_now: u,
-                    u_del: if s.after_phase { ud_after } else { ud_before },
-                };
-                let int = self.analog.apply(&s.mats, &mut self.x, &inp, &mut self.scratch);
+                let ud = if s.after_phase { ud_after } else { ud_before };
+                if foh {
+                    let slope = v.slope[k];
+                    zb[n] = a[0] + slope[0] * s.v_off;
+                    zb[n + 1] = a[1] + slope[1] * s.v_off;
+                    zb[n + 6] = slope[0];
+                    zb[n + 7] = slope[1];
+                } else {
+                    zb[n] = a[0];
+                    zb[n + 1] = a[1];
+                }
+                zb[n + 4] = ud[0];
+                zb[n + 5] = ud[1];
+                let iu = AnalogRelay::apply_z(&s.mats, zb, ob);
                 let o = &mut out[base + s.ri];
-                o[0] += int.u[0];
-                o[1] += int.u[1];
+                o[0] += iu[0];
+                o[1] += iu[1];
             }
+            self.x.copy_from_slice(&zb[..n]);
             self.period += 1;
         }
         self.segs = segs;
+        Ok(&self.status)
+    }
+
+    /// The same loop with the analog part integrated by classical RK4 at a fixed step
+    /// h / steps_per_period instead of exactly: the "straightforward" baseline of the benchmark
+    /// (same sampler, canceller and bookkeeping; v zero-order held on its grid; the delay phase
+    /// and the v and terminal grids must lie on the step grid). P's pole at -1000/h makes RK4
+    /// unstable above a step of about 2.78e-3 h, so at least 360 steps a period are needed.
+    pub fn run_fixed_step(&mut self, v: &Waveform, out: &mut Vec<[f64; 2]>, steps_per_period: usize) -> Result<&RunStatus> {
+        let (mv, mr) = (self.grids.v_per_period, self.grids.rx_per_period);
+        let h = self.params.h;
+        let dt = h / steps_per_period as f64;
+        if steps_per_period % mv != 0 || steps_per_period % mr != 0 || ((self.delay.phase / dt) - (self.delay.phase / dt).round()).abs() > 1e-9 {
+            return Err(Error::param("steps_per_period", "the v and terminal grids and the delay phase must lie on the step grid"));
+        }
+        if self.ctrl.is_none() || !v.slope.is_empty() {
+            return Err(Error::param("canceller", "the fixed-step baseline runs a loop with zero-order-held v"));
+        }
+        let n = self.x.len();
+        let (a, b) = self.analog.dynamics();
+        let (a, b) = (Fm::from_m(a), Fm::from_m(b));
+        let cu = {
+            let mut m = la::zeros(2, n);
+            la::put(&mut m, 0, self.analog.nf, &self.params.post.c);
+            Fm::from_m(&m)
+        };
+        let du = Fm::from_m(&self.params.post.d);
+        let phase_steps = (self.delay.phase / dt).round() as usize;
+        let (spv, spr) = (steps_per_period / mv, steps_per_period / mr);
+        let mut k = [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let mut xt = vec![0.0; n];
+        let f = |x: &[f64], c: &[f64; 6], out: &mut [f64]| {
+            out.iter_mut().for_each(|o| *o = 0.0);
+            a.mul_add(x, out);
+            b.mul_add(c, out);
+        };
+        for p in 0..v.periods() {
+            let (y, u) = self.sample(v.start[p * mv]);
+            let mag = u[0].abs().max(u[1].abs()).max(y[0].abs()).max(y[1].abs());
+            if !(mag <= DIVERGENCE_LIMIT) {
+                self.status = RunStatus::Diverged { period: self.period, why: format!("|signal| = {mag:.3e}") };
+                break;
+            }
+            self.delay.push(u);
+            let (ud_before, ud_after) = (self.delay.back(self.delay.q + 1), self.delay.back(self.delay.q));
+            let base = out.len();
+            out.resize(base + mr, [0.0; 2]);
+            let dk = du.mul2(&u);
+            for j in 0..steps_per_period {
+                let vv = v.start[p * mv + j / spv];
+                let ud = if j < phase_steps { ud_before } else { ud_after };
+                let c = [vv[0], vv[1], u[0], u[1], ud[0], ud[1]];
+                let u0 = cu.mul2(&self.x);
+                f(&self.x, &c, &mut k[0]);
+                for i in 0..n { xt[i] = self.x[i] + 0.5 * dt * k[0][i]; }
+                let u1 = cu.mul2(&xt);
+                f(&xt, &c, &mut k[1]);
+                for i in 0..n { xt[i] = self.x[i] + 0.5 * dt * k[1][i]; }
+                let u2 = cu.mul2(&xt);
+                f(&xt, &c, &mut k[2]);
+                for i in 0..n { xt[i] = self.x[i] + dt * k[2][i]; }
+                let u3 = cu.mul2(&xt);
+                f(&xt, &c, &mut k[3]);
+                for i in 0..n {
+                    self.x[i] += dt / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                }
+                // int u by the same RK4 (u is linear in x)
+                let o = &mut out[base + j / spr];
+                for c2 in 0..2 {
+                    o[c2] += dt / 6.0 * (u0[c2] + 2.0 * u1[c2] + 2.0 * u2[c2] + u3[c2]) + dt * dk[c2];
+                }
+            }
+            self.period += 1;
+        }
         Ok(&self.status)
     }
 
@@ -553,6 +657,8 @@ impl LoopSim {
             segs: self.segs.clone(),
             x: self.x.clone(),
             scratch: self.scratch.clone(),
+            scratch_z: self.scratch_z.clone(),
+            scratch_o: self.scratch_o.clone(),
             algebraic: self.algebraic,
             period: self.period,
             status: self.status.clone(),
