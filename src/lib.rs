@@ -17,5 +17,6 @@ pub mod riccati;
 pub mod sim;
 pub mod ofdm;
 pub mod ber;
+pub mod experiments;
 
 pub use error::{Error, Result};

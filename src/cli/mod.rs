@@ -1,7 +1,9 @@
 //! Command-line front end: `sdrelay <command> [--flag value ...]`.
 
 pub mod args;
+pub mod ber;
 pub mod design;
+pub mod paper;
 
 use crate::error::Result;
 
@@ -10,6 +12,12 @@ const USAGE: &str = "usage: sdrelay <command> [options]
 commands:
   design   design the canceller: --pulse square|rrc [--n 16] [--a2 2000] [--m 0] [--eps 1e-4]
            [--tol 1e-6] [--fine-n 256] [--json] [--out FILE]
+  ber      one BER point, exact closed-loop simulation: --pulse square|rrc --ebn0 DB --a2 A
+           --symbols S --seed K [--json] [--canceller proposed|discrete|none|ideal]
+           [--design-a2 A] [--r R] [--phase-deg D] [--noise bandlimited|wideband|wideband:K]
+           [--rx-delay H]
+  paper    the whole BER study into results/: [--out DIR] [--seed K] [--symbols S] [--scale K]
+           [--wideband K] [--threads T]
 ";
 
 /// Runs one command line (without the program name); returns the process exit code.
@@ -21,6 +29,8 @@ pub fn run(argv: &[String]) -> Result<()> {
     let args = args::Args::parse(rest)?;
     match cmd.as_str() {
         "design" => design::run(&args),
+        "ber" => ber::run(&args),
+        "paper" => paper::run(&args),
         "help" | "--help" | "-h" => {
             print!("{USAGE}");
             Ok(())

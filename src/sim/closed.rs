@@ -461,6 +461,11 @@ impl LoopSim {
             return Ok(&self.status);
         }
         let segs = std::mem::take(&mut self.segs);
+        let n = self.x.len();
+        let foh = !v.slope.is_empty();
+        let zlen = if foh { n + 8 } else { n + 6 };
+        let mut zbuf = std::mem::take(&mut self.scratch_z);
+        let mut obuf = std::mem::take(&mut self.scratch_o);
         for p in 0..periods {
             let v_now = v.start[p * mv];
             let (y, u) = self.sample(v_now);
@@ -477,12 +482,8 @@ impl LoopSim {
             let (ud_before, ud_after) = (self.delay.back(self.delay.q + 1), self.delay.back(self.delay.q));
             let base = out.len();
             out.resize(base + mr, [0.0; 2]);
-            let n = self.x.len();
-            let foh = !v.slope.is_empty();
-            let zlen = if foh { n + 8 } else { n + 6 };
-            let mut zb = [0.0f64; 72];
-            let mut ob = [0.0f64; 66];
-            let (zb, ob): (&mut [f64], &mut [f64]) = if n <= 64 { (&mut zb[..zlen], &mut ob[..n + 2]) } else { (&mut self.scratch_z[..zlen], &mut self.scratch_o[..n + 2]) };
+            let zb = &mut zbuf[..zlen];
+            let ob = &mut obuf[..n + 2];
             zb[..n].copy_from_slice(&self.x);
             zb[n + 2..n + 4].copy_from_slice(&u);
             for s in &segs {
@@ -509,6 +510,8 @@ impl LoopSim {
             self.x.copy_from_slice(&zb[..n]);
             self.period += 1;
         }
+        self.scratch_z = zbuf;
+        self.scratch_o = obuf;
         self.segs = segs;
         Ok(&self.status)
     }
