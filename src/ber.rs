@@ -21,7 +21,7 @@ pub struct BerSpec {
     pub stream: u64,
     /// terminal timing offset, in h
     pub rx_delay: f64,
-    /// terminal integrate-and-dump bins a period (None: 1 for square, 8 for RRC)
+    /// terminal integrate-and-dump bins a period (None: 1 for square, 4 for RRC)
     pub rx_per_period: Option<usize>,
 }
 
@@ -32,7 +32,7 @@ impl BerSpec {
     pub fn rx_bins(&self) -> usize {
         self.rx_per_period.unwrap_or(match self.pulse {
             Pulse::Square => 1,
-            Pulse::Rrc => 8,
+            Pulse::Rrc => 4,
         })
     }
 }
@@ -99,12 +99,16 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         match (spec.pulse, spec.noise) {
             (Pulse::Square, NoiseModel::BandLimited) => (1, false),
             (Pulse::Square, NoiseModel::Wideband { per_period }) => (per_period, false),
-            (Pulse::Rrc, NoiseModel::BandLimited) => (8, true),
-            (Pulse::Rrc, NoiseModel::Wideband { per_period }) => (per_period.max(8), true),
+            // v between the samples only for the ideal relay or an F with states: the RRC
+            // waveform first-order held on h/32 (its interpolation error at the matched filter
+            // is below 1e-4)
+            (Pulse::Rrc, NoiseModel::BandLimited) => (32, true),
+            (Pulse::Rrc, NoiseModel::Wideband { per_period }) => (per_period * 32usize.div_ceil(per_period), true),
         }
     };
     let mut sim = if mv == 1 { probe } else { LoopSim::new(true_params, canceller, Grids { v_per_period: mv, rx_per_period: rx_pp })? };
     let rho = sim.spectral_radius()?;
+    sim.enable_fast()?;
     let name = canceller.name().to_string();
     let mut res = BerResult {
         pulse: spec.pulse.name().into(),
@@ -129,8 +133,8 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         res.divergence = Some(format!("unstable loop: spectral radius of the one-period map {rho:.6} >= 1"));
         return Ok(res);
     }
-    let mut wave = WaveGen::new(spec.pulse, &xs, mv, foh, spec.noise, sigma, rng_noise)?;
     let mut rx = Receiver::new(spec.pulse, rx_pp, spec.rx_delay)?;
+    let mut wave = WaveGen::new(spec.pulse, &xs, mv, foh, spec.noise, sigma, rx.tap_energy(), rng_noise)?;
     let total = wave.total_periods() + rx.tail_periods();
     let n_sym = xs.len();
     let chunk = 2400;

@@ -31,8 +31,10 @@
 //! - [`NoiseModel::Wideband`]: white Gaussian noise at the antenna, piecewise constant over
 //!   h / per_period (bandwidth per_period / (2h), i.e. per_period times the sampler's Nyquist
 //!   frequency 1/(2h)), of PSD N0/2 per dimension: each value has variance
-//!   sigma^2 E_p / dt_n with E_p the pulse energy (T for the square, 1 for the RRC) and dt_n
-//!   its hold. The relay's sampler (F = I: no anti-alias filter) sees all of that variance.
+//!   sigma^2 E_p / dt_n with E_p the pulse energy as the terminal's matched filter sees it
+//!   ([`Receiver::tap_energy`]: T for the square pulse, 0.9999 for the truncated RRC on bins
+//!   of h/4) and dt_n its hold. The relay's sampler (F = I: no anti-alias filter) sees all of
+//!   that variance.
 
 use crate::error::{Error, Result};
 use crate::plant::Pulse;
@@ -44,7 +46,7 @@ pub const SUBCARRIERS: usize = 64;
 pub const CP: usize = 16;
 pub const BLOCK: usize = SUBCARRIERS + CP;
 /// RRC truncation: |t| <= RRC_SPAN symbol periods.
-pub const RRC_SPAN: usize = 10;
+pub const RRC_SPAN: usize = 8;
 pub const RRC_ROLLOFF: f64 = 0.2;
 
 // ---------------------------------------------------------------------------------------------
@@ -278,7 +280,10 @@ impl<'a> WaveGen<'a> {
     /// `xs`: symbols incl. any band-limited noise. For the wideband model the grid must be a
     /// multiple of the noise's hold (or a single point a period when only the samples matter:
     /// then each sample sees an independent noise value).
-    pub fn new(pulse: Pulse, xs: &'a [[f64; 2]], per_period: usize, foh: bool, noise: NoiseModel, sigma: f64, rng: Rng) -> Result<WaveGen<'a>> {
+    /// `rx_energy`: [`Receiver::tap_energy`] of the terminal (the wideband noise's PSD is set so
+    /// that the terminal's matched filter sees variance sigma^2 per dimension).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(pulse: Pulse, xs: &'a [[f64; 2]], per_period: usize, foh: bool, noise: NoiseModel, sigma: f64, rx_energy: f64, rng: Rng) -> Result<WaveGen<'a>> {
         let shape = PulseShape::new(pulse);
         let dt = 1.0 / per_period as f64;
         let g_per_sym = shape.t_sym * per_period;
@@ -297,7 +302,7 @@ impl<'a> WaveGen<'a> {
                     return Err(Error::param("grid", format!("v grid of {per_period} a period is not a multiple of the noise grid {mn}")));
                 };
                 let dtn = 1.0 / mn as f64;
-                ((sigma * sigma * shape.energy / dtn).sqrt(), hold)
+                ((sigma * sigma * rx_energy / dtn).sqrt(), hold)
             }
         };
         Ok(WaveGen { shape, per_period, foh, xs, noise, wb_std, rng, taps, pos: 0, g_per_sym, wb_hold, wb_cur: [0.0; 2] })
@@ -389,7 +394,10 @@ impl Receiver {
         let shape = PulseShape::new(pulse);
         let dt = 1.0 / per_period as f64;
         let nb = shape.span * per_period;
-        let raw: Vec<f64> = (0..nb).map(|j| shape.eval((j as f64 + 0.5) * dt)).collect();
+        // matched to the bin-integrated pulse: raw_j = (1/dt) int over bin j of p (16-point
+        // midpoint rule), so the pulse itself gives exactly 1 and white noise the least variance
+        let sub = 16;
+        let raw: Vec<f64> = (0..nb).map(|j| (0..sub).map(|k| shape.eval((j as f64 + (k as f64 + 0.5) / sub as f64) * dt)).sum::<f64>() / sub as f64).collect();
         let e: f64 = raw.iter().map(|x| x * x * dt).sum();
         let taps = raw.iter().map(|x| x / e).collect();
         let mut planner = FftPlanner::<f64>::new();
@@ -407,6 +415,14 @@ impl Receiver {
             fft_buf: vec![Complex64::new(0.0, 0.0); SUBCARRIERS],
             decided: Vec::new(),
         })
+    }
+
+    /// The energy the matched filter sees of one pulse, sum_j raw_j^2 dt (T for the square
+    /// pulse; close to 1 for the RRC). White noise of PSD S gives the filter output variance
+    /// S / tap_energy, so this calibrates the wideband noise to Eb/N0.
+    pub fn tap_energy(&self) -> f64 {
+        let dt = 1.0 / self.per_period as f64;
+        1.0 / (self.taps.iter().map(|t| t * t).sum::<f64>() * dt)
     }
 
     /// Periods of u the receiver needs after the last symbol's start (pulse tail + timing).

@@ -296,6 +296,9 @@ pub struct LoopSim {
     status: RunStatus,
     /// largest |u_d| seen
     pub peak_u: f64,
+    /// the whole period as one reduced linear map (see [`LoopSim::enable_fast`])
+    fast: Option<FastMap>,
+    last_yu: ([f64; 2], [f64; 2]),
 }
 
 impl LoopSim {
@@ -352,6 +355,8 @@ impl LoopSim {
             period: 0,
             status: RunStatus::Ok,
             peak_u: 0.0,
+            fast: None,
+            last_yu: ([0.0; 2], [0.0; 2]),
         })
     }
 
@@ -407,6 +412,7 @@ impl LoopSim {
             }
         };
         ctrl.update(y, u);
+        self.last_yu = (y, u);
         (y, u)
     }
 
@@ -458,6 +464,23 @@ impl LoopSim {
                 }
             }
             self.period += periods as u64;
+            return Ok(&self.status);
+        }
+        if let Some(fm) = self.fast.as_mut() {
+            for p in 0..periods {
+                let (y, u) = fm.step(v.start[p * mv], out);
+                let mag = u[0].abs().max(u[1].abs()).max(y[0].abs()).max(y[1].abs());
+                if !(mag <= DIVERGENCE_LIMIT) {
+                    out.truncate(out.len() - mr);
+                    self.status = RunStatus::Diverged {
+                        period: self.period,
+                        why: if mag.is_finite() { format!("|signal| = {mag:.3e} exceeds {DIVERGENCE_LIMIT:.0e}") } else { "a signal stopped being finite".into() },
+                    };
+                    break;
+                }
+                self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs());
+                self.period += 1;
+            }
             return Ok(&self.status);
         }
         let segs = std::mem::take(&mut self.segs);
@@ -590,6 +613,74 @@ impl LoopSim {
         Ok(&self.status)
     }
 
+    /// Switches [`LoopSim::run`] to the fast path: the whole period (sampler, canceller, hold,
+    /// exact analog step over every segment, terminal bins) is one linear map
+    ///   [s'; y_d; u_d; bins] = M [s; v(n h)],
+    /// built column by column from the step-by-step code above (so it is exactly the same
+    /// computation, regrouped), then reduced to its minimal part (states that no output sees or no
+    /// input reaches are dropped: the delay line's dead slot, for one). Only for a loop whose F is
+    /// static (then v matters only at the sampling instants) and a sim that has not run yet.
+    /// Returns whether the fast path is on.
+    pub fn enable_fast(&mut self) -> Result<bool> {
+        if self.ctrl.is_none() || self.analog.v_drives_state() || self.period != 0 {
+            return Ok(false);
+        }
+        let nfull = self.state_len();
+        let mr = self.grids.rx_per_period;
+        let mv = self.grids.v_per_period;
+        let nout = 4 + 2 * mr;
+        let (mut a, mut b, mut c, mut d) = (la::zeros(nfull, nfull), la::zeros(nfull, 2), la::zeros(nout, nfull), la::zeros(nout, 2));
+        let mut sim = self.clone_shallow();
+        let mut bins = Vec::with_capacity(mr);
+        for j in 0..nfull + 2 {
+            let mut e = vec![0.0; nfull];
+            let mut v = vec![[0.0; 2]; mv];
+            if j < nfull {
+                e[j] = 1.0;
+            } else {
+                v[0][j - nfull] = 1.0;
+            }
+            sim.set_state(&e);
+            sim.status = RunStatus::Ok;
+            bins.clear();
+            sim.run(&Waveform { per_period: mv, start: &v, slope: &[] }, &mut bins)?;
+            let st = sim.state();
+            let (y, u) = sim.last_yu;
+            let outs: Vec<f64> = [y[0], y[1], u[0], u[1]].into_iter().chain(bins.iter().flat_map(|x| [x[0], x[1]])).collect();
+            for i in 0..nfull {
+                if j < nfull {
+                    a[(i, j)] = st[i];
+                } else {
+                    b[(i, j - nfull)] = st[i];
+                }
+            }
+            for (i, &o) in outs.iter().enumerate() {
+                if j < nfull {
+                    c[(i, j)] = o;
+                } else {
+                    d[(i, j - nfull)] = o;
+                }
+            }
+        }
+        let red = minreal(&Dss { a, b, c, d });
+        let ns = red.order();
+        let full = la::vcat(&[&la::hcat(&[&red.a, &red.b]), &la::hcat(&[&red.c, &red.d])]);
+        let rows = ns + nout;
+        let mut cols = Vec::with_capacity(rows * (ns + 2));
+        for j in 0..ns + 2 {
+            for i in 0..rows {
+                cols.push(full[(i, j)]);
+            }
+        }
+        self.fast = Some(FastMap { ns, mr, rows, cols, z: vec![0.0; ns + 2], o: vec![0.0; rows] });
+        Ok(true)
+    }
+
+    /// Order of the reduced period map of the fast path (None when it is off).
+    pub fn fast_order(&self) -> Option<usize> {
+        self.fast.as_ref().map(|f| f.ns)
+    }
+
     /// The full loop state [analog x; delay line; canceller state] at a period boundary.
     pub fn state(&self) -> Vec<f64> {
         let mut s = self.x.clone();
@@ -666,7 +757,42 @@ impl LoopSim {
             period: self.period,
             status: self.status.clone(),
             peak_u: self.peak_u,
+            fast: None,
+            last_yu: self.last_yu,
         }
+    }
+}
+
+/// The reduced one-period map of the fast path, column-major.
+#[derive(Clone, Debug)]
+struct FastMap {
+    ns: usize,
+    mr: usize,
+    rows: usize,
+    cols: Vec<f64>,
+    /// [s; v(n h)]
+    z: Vec<f64>,
+    o: Vec<f64>,
+}
+
+impl FastMap {
+    #[inline]
+    fn step(&mut self, v: [f64; 2], out: &mut Vec<[f64; 2]>) -> ([f64; 2], [f64; 2]) {
+        let ns = self.ns;
+        self.z[ns] = v[0];
+        self.z[ns + 1] = v[1];
+        self.o.iter_mut().for_each(|x| *x = 0.0);
+        for (zj, col) in self.z.iter().zip(self.cols.chunks_exact(self.rows)) {
+            for (o, a) in self.o.iter_mut().zip(col) {
+                *o += a * zj;
+            }
+        }
+        self.z[..ns].copy_from_slice(&self.o[..ns]);
+        let o = &self.o[ns..];
+        for k in 0..self.mr {
+            out.push([o[4 + 2 * k], o[5 + 2 * k]]);
+        }
+        ([o[0], o[1]], [o[2], o[3]])
     }
 }
 
