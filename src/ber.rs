@@ -3,7 +3,7 @@
 //! (Clopper-Pearson) and the loop's stability verdict.
 
 use crate::error::{Error, Result};
-use crate::ofdm::{self, NoiseModel, Receiver, Rng, Transmitter, WaveGen, SUBCARRIERS};
+use crate::ofdm::{self, IdealBins, NoiseModel, PulseShape, Receiver, Rng, Transmitter, WaveGen, SUBCARRIERS};
 use crate::plant::{Pulse, RelayParams};
 use crate::sim::closed::{Canceller, Grids, LoopSim, RunStatus};
 use serde::Serialize;
@@ -134,6 +134,20 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         return Ok(res);
     }
     let mut rx = Receiver::new(spec.pulse, rx_pp, spec.rx_delay)?;
+    if matches!(canceller, Canceller::Bypass) {
+        if let Some(mut ideal) = IdealBins::new(spec.pulse, &xs, rx_pp, spec.noise, sigma, rx.tap_energy(), rng_noise.clone()) {
+            let total = (xs.len() * ofdm::symbol_periods(spec.pulse)) + PulseShape::new(spec.pulse).span + rx.tail_periods();
+            let mut bins = Vec::new();
+            let mut done = 0;
+            while done < total {
+                let p = 2400.min(total - done);
+                ideal.next(p, &mut bins);
+                rx.push(&bins, xs.len());
+                done += p;
+            }
+            return finish(res, &rx, &tx, done);
+        }
+    }
     let mut wave = WaveGen::new(spec.pulse, &xs, mv, foh, spec.noise, sigma, rx.tap_energy(), rng_noise)?;
     let total = wave.total_periods() + rx.tail_periods();
     let n_sym = xs.len();
@@ -153,6 +167,10 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         rx.push(&bins, n_sym);
         done += p;
     }
+    finish(res, &rx, &tx, done)
+}
+
+fn finish(mut res: BerResult, rx: &Receiver, tx: &Transmitter, done: usize) -> Result<BerResult> {
     res.periods = done as u64;
     if rx.decided.len() != tx.bits.len() {
         return Err(Error::numerical(format!("receiver decided {} of {} bits", rx.decided.len(), tx.bits.len())));

@@ -122,8 +122,8 @@ pub enum NoiseModel {
 impl NoiseModel {
     pub fn name(&self) -> String {
         match self {
-            NoiseModel::BandLimited => "band-limited (on the OFDM samples)".into(),
-            NoiseModel::Wideband { per_period } => format!("wideband white (bandwidth {per_period}/(2h) = {per_period} x Nyquist)"),
+            NoiseModel::BandLimited => "band-limited".into(),
+            NoiseModel::Wideband { per_period } => format!("wideband ({per_period}x Nyquist)"),
         }
     }
     pub fn tag(&self) -> String {
@@ -359,6 +359,75 @@ impl<'a> WaveGen<'a> {
         }
         self.pos += n;
         let _ = self.noise;
+    }
+}
+
+/// The ideal relay's output u = v straight into the terminal's bins: bin j gets
+/// int over bin j of v = sum_k x[k] int p(t - k T) dt + the integral of the wideband noise, with
+/// the pulse integrals per bin computed once (64-point midpoint rule on the continuous pulse).
+/// Exact up to that quadrature, and much cheaper than stepping v on a fine grid.
+pub struct IdealBins<'a> {
+    xs: &'a [[f64; 2]],
+    /// bins per period
+    pub per_period: usize,
+    /// pulse integral over the bins, polyphase: taps[ph][i] = P[ph + i * b_per_sym]
+    taps: Vec<Vec<f64>>,
+    b_per_sym: usize,
+    /// wideband: noise values per bin and their std, hold length
+    wb: Option<(usize, f64, f64)>,
+    rng: Rng,
+    pos: usize,
+}
+
+impl<'a> IdealBins<'a> {
+    /// `None` when the wideband noise grid is not a multiple of the bins.
+    pub fn new(pulse: Pulse, xs: &'a [[f64; 2]], per_period: usize, noise: NoiseModel, sigma: f64, rx_energy: f64, rng: Rng) -> Option<IdealBins<'a>> {
+        let shape = PulseShape::new(pulse);
+        let dt = 1.0 / per_period as f64;
+        let b_per_sym = shape.t_sym * per_period;
+        let nb = shape.span * per_period;
+        let sub = 64;
+        let p: Vec<f64> = (0..nb).map(|j| (0..sub).map(|k| shape.eval((j as f64 + (k as f64 + 0.5) / sub as f64) * dt)).sum::<f64>() * dt / sub as f64).collect();
+        let nj = nb.div_ceil(b_per_sym);
+        let taps = (0..b_per_sym).map(|ph| (0..nj).map(|i| p.get(ph + i * b_per_sym).cloned().unwrap_or(0.0)).collect()).collect();
+        let wb = match noise {
+            NoiseModel::BandLimited => None,
+            NoiseModel::Wideband { per_period: mn } => {
+                if mn % per_period != 0 {
+                    return None;
+                }
+                let dtn = 1.0 / mn as f64;
+                Some((mn / per_period, (sigma * sigma * rx_energy / dtn).sqrt(), dtn))
+            }
+        };
+        Some(IdealBins { xs, per_period, taps, b_per_sym, wb, rng, pos: 0 })
+    }
+
+    /// The next `periods` periods of bins.
+    pub fn next(&mut self, periods: usize, out: &mut Vec<[f64; 2]>) {
+        out.clear();
+        for j in self.pos..self.pos + periods * self.per_period {
+            let m = j / self.b_per_sym;
+            let taps = &self.taps[j % self.b_per_sym];
+            let mut acc = [0.0; 2];
+            for (i, &t) in taps.iter().enumerate() {
+                if i > m {
+                    break;
+                }
+                if let Some(x) = self.xs.get(m - i) {
+                    acc[0] += t * x[0];
+                    acc[1] += t * x[1];
+                }
+            }
+            if let Some((per_bin, std, dtn)) = self.wb {
+                for _ in 0..per_bin {
+                    acc[0] += std * dtn * self.rng.normal();
+                    acc[1] += std * dtn * self.rng.normal();
+                }
+            }
+            out.push(acc);
+        }
+        self.pos += periods * self.per_period;
     }
 }
 

@@ -78,3 +78,18 @@ fn no_canceller_at_paper_gain_is_reported_diverged() {
         assert!((r.spectral_radius - 300f64.sqrt()).abs() < 1e-6, "{}", r.spectral_radius);
     }
 }
+
+#[test]
+fn square_pulse_through_the_loop_with_the_sampled_inverse_is_ideal() {
+    // u_d[n] = v(n h) and square pulses on the sampling grid: u = v up to P's 1e-3 h lag, so the
+    // whole chain (waveform at the samples, exact loop, receiver) must give the ideal BER too
+    let p = RelayParams::preset(Pulse::Square);
+    let k = Canceller::sample_inverse(&p).unwrap();
+    for (i, db) in [0.0, 2.0, 4.0, 6.0].iter().enumerate() {
+        let mut spec = BerSpec::new(Pulse::Square, *db, 200_000, 11);
+        spec.stream = 50 + i as u64;
+        let r = run_point(&p, &k, &spec).unwrap();
+        let [lo, hi] = r.ci95.unwrap();
+        assert!(!r.diverged && lo <= r.ideal && r.ideal <= hi, "{db} dB: ideal {} outside [{lo}, {hi}]", r.ideal);
+    }
+}

@@ -73,3 +73,57 @@ fn forward_relay_at_paper_gain_diverges_at_run_time() {
     assert!(matches!(st, sdrelay::sim::closed::RunStatus::Diverged { .. }), "{st:?}");
     assert!(sim.spectral_radius().unwrap() > 17.0);
 }
+
+#[test]
+fn fast_period_map_matches_step_by_step() {
+    // static F, fractional delay, rotation, 4 terminal bins a period, the designed canceller
+    let mut p = RelayParams::preset(Pulse::Rrc);
+    p.l = 1.375;
+    p.f = 10000.2;
+    let d = sdrelay::experiments::PulseDesign::new(Pulse::Rrc, 0).unwrap();
+    let k = sdrelay::experiments::canceller(sdrelay::experiments::Kind::Proposed, &d, &p).unwrap();
+    let g = Grids { v_per_period: 1, rx_per_period: 4 };
+    let mut s = 3u64;
+    let v: Vec<[f64; 2]> = (0..400).map(|_| [lcg(&mut s), lcg(&mut s)]).collect();
+    let w = Waveform { per_period: 1, start: &v, slope: &[] };
+    let mut slow = LoopSim::new(&p, &k, g).unwrap();
+    let mut fast = LoopSim::new(&p, &k, g).unwrap();
+    assert!(fast.enable_fast().unwrap());
+    let (mut o1, mut o2) = (vec![], vec![]);
+    slow.run(&w, &mut o1).unwrap();
+    fast.run(&w, &mut o2).unwrap();
+    let scale = o1.iter().map(|x| x[0].abs().max(x[1].abs())).fold(0.0, f64::max);
+    let dev = o1.iter().zip(&o2).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max);
+    assert!(dev < 1e-9 * scale, "fast path deviates by {dev:.2e} (scale {scale:.2e}); reduced order {:?}", fast.fast_order());
+}
+
+#[test]
+fn exact_sampled_g22_matches_the_designs_loop_back_model() {
+    // two independent constructions of u_d -> y_d: the lifted plant's and the simulator's
+    for pulse in [Pulse::Square, Pulse::Rrc] {
+        let d = sdrelay::experiments::PulseDesign::new(pulse, 0).unwrap();
+        let mine = sampled_g22(&RelayParams::preset(pulse)).unwrap();
+        let theirs = &d.design.internal_model.g22;
+        for k in 0..16 {
+            let th = 0.2 * k as f64;
+            let a = mine.freq_response(th).unwrap();
+            let b = theirs.freq_response(th).unwrap();
+            let diff = la::sigma_max_c(&(&a - &b)).unwrap();
+            assert!(diff < 1e-9 * 300.0, "{pulse:?} theta {th}: |G22 - G22'| = {diff:.2e}");
+        }
+    }
+}
+
+#[test]
+fn discrete_canceller_stable_range_is_the_analytic_one() {
+    // Q = I: the residual loop is (alpha - alpha_hat) z^-2 (P settles within e^-1000), stable iff
+    // |a2 - 2000| r < 1, i.e. a2 in (2000 - 1/0.15, 2000 + 1/0.15)
+    use sdrelay::experiments::{stable_range, Kind, Perturb, PulseDesign};
+    let d = PulseDesign::new(Pulse::Square, 0).unwrap();
+    let r = stable_range(Pulse::Square, Kind::Discrete, &d, Perturb::A2).unwrap();
+    assert!((r.low - (2000.0 - 1.0 / 0.15)).abs() < 1e-6 && (r.high - (2000.0 + 1.0 / 0.15)).abs() < 1e-6, "{r:?}");
+    let ph = stable_range(Pulse::Square, Kind::Discrete, &d, Perturb::Phase).unwrap();
+    // |300 (e^{i theta} - 1)| < 1  =>  2 * 300 * sin(theta / 2) < 1
+    let want = 2.0 * (1.0f64 / 600.0).asin().to_degrees();
+    assert!((ph.high - want).abs() < 1e-6 && (ph.low + want).abs() < 1e-6, "{ph:?} vs {want}");
+}

@@ -42,7 +42,8 @@ pub fn run(args: &Args) -> Result<()> {
     spec.noise = noise;
     spec.rx_delay = rx_delay;
     let t = std::time::Instant::now();
-    let res = run_point(&truth, &k, &spec)?;
+    let mut res = run_point(&truth, &k, &spec)?;
+    res.canceller = kind.label().into();
     let ms = t.elapsed().as_secs_f64() * 1e3;
     if json {
         println!("{}", res.to_json());

@@ -116,8 +116,9 @@ pub fn draw(chart: &Chart) -> Result<()> {
         c.draw_series(DashedLineSeries::new(vec![(*x, y_min), (*x, 1.0)], 4, 4, RGBColor(120, 120, 120).stroke_width(1))).map_err(plot_err)?;
         c.draw_series(std::iter::once(Text::new(label.clone(), (*x, 0.6), ("sans-serif", 13).into_font().color(&RGBColor(90, 90, 90))))).map_err(plot_err)?;
     }
-    for s in &chart.series {
+    for (si, s) in chart.series.iter().enumerate() {
         let col = s.color;
+        let y_div = 0.5 * 0.75f64.powi(si as i32);
         let ok: Vec<(f64, f64, f64, f64)> = s
             .points
             .iter()
@@ -151,7 +152,7 @@ pub fn draw(chart: &Chart) -> Result<()> {
             }
         }))
         .map_err(plot_err)?;
-        c.draw_series(diverged.iter().map(|x| Cross::new((*x, 0.5), 7, col.stroke_width(3)))).map_err(plot_err)?;
+        c.draw_series(diverged.iter().map(|x| Cross::new((*x, y_div), 7, col.stroke_width(3)))).map_err(plot_err)?;
     }
     c.configure_series_labels()
         .position(SeriesLabelPosition::LowerLeft)
@@ -206,7 +207,7 @@ pub fn paper_figures(dir: &Path, run: &PaperRun) -> Result<Vec<String>> {
         let pts: Vec<&Point> = run.points.iter().filter(|p| &p.figure == f).collect();
         let r0 = &pts[0].result;
         let path = dir.join(format!("{f}.png"));
-        let caption = format!("{} pulse, noise: {}, {} bits a point, seed {}; bars: 95 % Clopper-Pearson; triangles: 0 errors (upper bound)", r0.pulse, r0.noise, r0.bits, r0.seed);
+        let caption = format!("{} pulse, {} noise, {} bits/point, seed {}. Bars: 95% Clopper-Pearson; triangle: 0 errors (upper bound); x: diverged", r0.pulse, r0.noise, r0.bits, r0.seed);
         let chart = if f.starts_with("ber_ebn0") {
             let ideal: Vec<(f64, f64)> = (0..=100).map(|i| i as f64 * 0.1).map(|x| (x, ofdm::ideal_ber(x))).collect();
             Chart {
