@@ -4,4 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup-env.sh
+cargo build --release
 cargo test --release
+# FMUs: build target/fmu/*.fmu, then check them (and the design) from Python
+cargo run --release -q -- fmu
+(cd tests/python && "$VENV/bin/python" -m pytest -q .)

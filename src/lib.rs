@@ -20,3 +20,7 @@ pub mod ber;
 pub mod experiments;
 
 pub use error::{Error, Result};
+
+/// FMI 3.0 FMUs (C ABI of the cdylib, models, packaging): sources in fmu-src/.
+#[path = "../fmu-src/lib.rs"]
+pub mod fmu;

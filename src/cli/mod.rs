@@ -4,6 +4,7 @@ pub mod args;
 pub mod ber;
 pub mod design;
 pub mod paper;
+pub mod plant;
 
 use crate::error::Result;
 
@@ -18,6 +19,8 @@ commands:
            [--rx-delay H]
   paper    the whole BER study into results/: [--out DIR] [--seed K] [--symbols S] [--scale K]
            [--wideband K] [--threads T]
+  fmu      build target/fmu/<ModelIdentifier>.fmu for every FMU [--out DIR]
+  plant    print the lifted, regularised generalized plant as JSON (same options as design)
 ";
 
 /// Runs one command line (without the program name); returns the process exit code.
@@ -26,11 +29,15 @@ pub fn run(argv: &[String]) -> Result<()> {
         eprint!("{USAGE}");
         return Err(crate::Error::param("command", "missing"));
     };
+    if cmd == "fmu" {
+        return crate::fmu::package::main(rest).map_err(crate::Error::Io);
+    }
     let args = args::Args::parse(rest)?;
     match cmd.as_str() {
         "design" => design::run(&args),
         "ber" => ber::run(&args),
         "paper" => paper::run(&args),
+        "plant" => plant::run(&args),
         "help" | "--help" | "-h" => {
             print!("{USAGE}");
             Ok(())
