@@ -6,6 +6,11 @@ cd "$(dirname "$0")/.."
 source scripts/setup-env.sh
 cargo build --release
 cargo test --release
+# BER study: the whole figure set into a scratch folder (results/ holds the committed run)
+cargo run --release -q -- paper --out target/paper-check
+for f in ideal ber_ebn0_square_large ber_ebn0_rrc_large ber_a2_square_large ber_a2_rrc_large robust_a2_square robust_a2_rrc; do
+  test -s "target/paper-check/$f.png" || { echo "missing figure $f.png" >&2; exit 1; }
+done
 # FMUs: build target/fmu/*.fmu, then check them (and the design) from Python
 cargo run --release -q -- fmu
 (cd tests/python && "$VENV/bin/python" -m pytest -q .)

@@ -23,9 +23,8 @@ pub fn run(args: &Args) -> Result<()> {
         None => run_paper(&opts)?,
     };
     println!(
-        "wrote {} figures, {} CSV files and summary.md to {} ({} BER points) in {:.2} s (designs {:.2} s, stable ranges {:.2} s, points {:.2} s)",
+        "wrote {} figures, their CSV files, stable_ranges.csv and summary.md to {} ({} BER points) in {:.2} s (designs {:.2} s, stable ranges {:.2} s, points {:.2} s)",
         run.figures.len(),
-        run.figures.len() - 1 + 1,
         opts.out_dir.display(),
         run.points.len(),
         t.elapsed().as_secs_f64(),
@@ -34,7 +33,7 @@ pub fn run(args: &Args) -> Result<()> {
         run.seconds_points
     );
     for r in &run.ranges {
-        println!("stable range  {:6} {:28} {:30} [{:.6}, {:.6}]", r.pulse, r.canceller, r.parameter, r.low, r.high);
+        println!("stable range  {:6} {:28} {:30} [{:.7e}, {:.7e}]", r.pulse, r.canceller, r.parameter, r.low, r.high);
     }
     Ok(())
 }

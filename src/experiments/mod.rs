@@ -485,8 +485,9 @@ fn summary(opts: &PaperOptions, run: &PaperRun) -> String {
     let _ = writeln!(s, "| pulse | canceller | true parameter | nominal | stable from | to | relative width |\n|---|---|---|---|---|---|---|");
     for r in &run.ranges {
         let rel = if r.nominal != 0.0 { format!("-{:.3} % / +{:.3} %", 100.0 * (r.nominal - r.low) / r.nominal, 100.0 * (r.high - r.nominal) / r.nominal) } else { "-".into() };
-        let lo = if r.low_open { format!("<= {:.6}", r.low) } else { format!("{:.6}", r.low) };
-        let hi = if r.high_open { format!(">= {:.6}", r.high) } else { format!("{:.6}", r.high) };
+        let num = |x: f64| if x != 0.0 && x.abs() < 0.01 { format!("{x:.4e}") } else { format!("{x:.6}") };
+        let lo = if r.low_open { format!("<= {}", num(r.low)) } else { num(r.low) };
+        let hi = if r.high_open { format!(">= {}", num(r.high)) } else { num(r.high) };
         let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} | {} |", r.pulse, r.canceller, r.parameter, r.nominal, lo, hi, rel);
     }
     let mut figs: Vec<String> = run.points.iter().map(|p| p.figure.clone()).collect();
