@@ -23,11 +23,15 @@ pub struct BerSpec {
     pub rx_delay: f64,
     /// terminal integrate-and-dump bins a period (None: 1 for square, 4 for RRC)
     pub rx_per_period: Option<usize>,
+    /// the base station's symbol clock relative to the relay's sampler, in h (0 <= offset < 1;
+    /// 0: pulse edges on the sampling instants, as in the paper). The terminal syncs to the
+    /// transmitted timing, so its own timing moves with it; it must lie on its bin grid.
+    pub offset: f64,
 }
 
 impl BerSpec {
     pub fn new(pulse: Pulse, ebn0_db: f64, symbols: usize, seed: u64) -> BerSpec {
-        BerSpec { pulse, noise: NoiseModel::BandLimited, ebn0_db, symbols, seed, stream: 0, rx_delay: 0.0, rx_per_period: None }
+        BerSpec { pulse, noise: NoiseModel::BandLimited, ebn0_db, symbols, seed, stream: 0, rx_delay: 0.0, rx_per_period: None, offset: 0.0 }
     }
     pub fn rx_bins(&self) -> usize {
         self.rx_per_period.unwrap_or(match self.pulse {
@@ -60,6 +64,8 @@ pub struct BerResult {
     pub seed: u64,
     pub stream: u64,
     pub periods: u64,
+    /// the terminal's eye-opening metric ([`crate::ofdm::Receiver::eye`])
+    pub eye: f64,
 }
 
 impl BerResult {
@@ -73,6 +79,14 @@ impl BerResult {
 pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpec) -> Result<BerResult> {
     if !spec.ebn0_db.is_finite() {
         return Err(Error::param("ebn0", "must be finite"));
+    }
+    if !(spec.offset.is_finite() && (0.0..1.0).contains(&spec.offset)) {
+        return Err(Error::param("offset", format!("must be in [0, 1) (periods h), got {}", spec.offset)));
+    }
+    let rxd = spec.rx_delay + spec.offset;
+    let bins_off = rxd * spec.rx_bins() as f64;
+    if (bins_off - bins_off.round()).abs() > 1e-9 {
+        return Err(Error::param("offset", format!("terminal timing {rxd} h is not on its bin grid of h/{}; use --rx-bins", spec.rx_bins())));
     }
     if spec.symbols == 0 {
         return Err(Error::param("symbols", "must be at least 1"));
@@ -127,16 +141,17 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         seed: spec.seed,
         stream: spec.stream,
         periods: 0,
+        eye: 0.0,
     };
     if !(rho < 1.0) {
         res.diverged = true;
         res.divergence = Some(format!("unstable loop: spectral radius of the one-period map {rho:.6} >= 1"));
         return Ok(res);
     }
-    let mut rx = Receiver::new(spec.pulse, rx_pp, spec.rx_delay)?;
+    let mut rx = Receiver::new(spec.pulse, rx_pp, rxd)?;
     if matches!(canceller, Canceller::Bypass) {
-        if let Some(mut ideal) = IdealBins::new(spec.pulse, &xs, rx_pp, spec.noise, sigma, rx.tap_energy(), rng_noise.clone()) {
-            let total = (xs.len() * ofdm::symbol_periods(spec.pulse)) + PulseShape::new(spec.pulse).span + rx.tail_periods();
+        if let Some(mut ideal) = IdealBins::new(spec.pulse, &xs, rx_pp, spec.noise, sigma, rx.tap_energy(), rng_noise.clone(), spec.offset) {
+            let total = (xs.len() * ofdm::symbol_periods(spec.pulse)) + PulseShape::new(spec.pulse).span + 1 + rx.tail_periods();
             let mut bins = Vec::new();
             let mut done = 0;
             while done < total {
@@ -149,6 +164,9 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
         }
     }
     let mut wave = WaveGen::new(spec.pulse, &xs, mv, foh, spec.noise, sigma, rx.tap_energy(), rng_noise)?;
+    if spec.offset != 0.0 {
+        wave = wave.with_offset(spec.offset);
+    }
     let total = wave.total_periods() + rx.tail_periods();
     let n_sym = xs.len();
     let chunk = 2400;
@@ -172,6 +190,7 @@ pub fn run_point(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpe
 
 fn finish(mut res: BerResult, rx: &Receiver, tx: &Transmitter, done: usize) -> Result<BerResult> {
     res.periods = done as u64;
+    res.eye = rx.eye();
     if rx.decided.len() != tx.bits.len() {
         return Err(Error::numerical(format!("receiver decided {} of {} bits", rx.decided.len(), tx.bits.len())));
     }
@@ -180,6 +199,31 @@ fn finish(mut res: BerResult, rx: &Receiver, tx: &Transmitter, done: usize) -> R
     res.ber = Some(errors as f64 / res.bits as f64);
     res.ci95 = Some(clopper_pearson(errors, res.bits, 0.95));
     Ok(res)
+}
+
+/// [`run_point`] with a terminal that synchronises: its timing offset (on its bin grid, within
+/// one period h) is the one with the widest eye ([`crate::ofdm::Receiver::eye`]) on a separate
+/// pilot run of 9600 symbols (an independent stream); the measured run then uses it. The relay
+/// delays the signal by up to a period (the hold), and a real terminal's timing recovery follows.
+pub fn run_point_synced(true_params: &RelayParams, canceller: &Canceller, spec: &BerSpec) -> Result<(BerResult, f64)> {
+    let bins = spec.rx_bins();
+    let mut best = (f64::NEG_INFINITY, 0.0);
+    for d in 0..bins {
+        let mut pilot = spec.clone();
+        pilot.symbols = 9600;
+        pilot.stream = spec.stream ^ 0x5EED_0F_F11E7;
+        pilot.rx_delay = d as f64 / bins as f64;
+        let r = run_point(true_params, canceller, &pilot)?;
+        if r.diverged {
+            return Ok((r, 0.0));
+        }
+        if r.eye > best.0 {
+            best = (r.eye, pilot.rx_delay);
+        }
+    }
+    let mut s = spec.clone();
+    s.rx_delay = best.1;
+    Ok((run_point(true_params, canceller, &s)?, best.1))
 }
 
 // --- exact binomial confidence interval --------------------------------------------------------

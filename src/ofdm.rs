@@ -274,6 +274,7 @@ pub struct WaveGen<'a> {
     /// noise hold in grid points (wideband); noise value held
     wb_hold: usize,
     wb_cur: [f64; 2],
+    offset: f64,
 }
 
 impl<'a> WaveGen<'a> {
@@ -305,12 +306,23 @@ impl<'a> WaveGen<'a> {
                 ((sigma * sigma * rx_energy / dtn).sqrt(), hold)
             }
         };
-        Ok(WaveGen { shape, per_period, foh, xs, noise, wb_std, rng, taps, pos: 0, g_per_sym, wb_hold, wb_cur: [0.0; 2] })
+        Ok(WaveGen { shape, per_period, foh, xs, noise, wb_std, rng, taps, pos: 0, g_per_sym, wb_hold, wb_cur: [0.0; 2], offset: 0.0 })
+    }
+
+    /// Delays the base station's waveform by `offset` (in h, 0 <= offset < 1): its symbol
+    /// clock is then not aligned with the relay's sampler.
+    pub fn with_offset(mut self, offset: f64) -> WaveGen<'a> {
+        let dt = 1.0 / self.per_period as f64;
+        let nj = self.shape.span.div_ceil(self.shape.t_sym) + 2;
+        let g = self.g_per_sym;
+        self.taps = (0..g).map(|ph| (0..nj).map(|j| self.shape.eval((ph + j * g) as f64 * dt - offset)).collect()).collect();
+        self.offset = offset;
+        self
     }
 
     /// Periods needed to send all symbols and let the pulse's tail pass.
     pub fn total_periods(&self) -> usize {
-        self.xs.len() * self.shape.t_sym + self.shape.span
+        self.xs.len() * self.shape.t_sym + self.shape.span + self.offset.ceil() as usize
     }
 
     #[inline]
@@ -381,13 +393,15 @@ pub struct IdealBins<'a> {
 
 impl<'a> IdealBins<'a> {
     /// `None` when the wideband noise grid is not a multiple of the bins.
-    pub fn new(pulse: Pulse, xs: &'a [[f64; 2]], per_period: usize, noise: NoiseModel, sigma: f64, rx_energy: f64, rng: Rng) -> Option<IdealBins<'a>> {
+    /// `offset`: the base station's clock offset in h (see [`WaveGen::with_offset`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(pulse: Pulse, xs: &'a [[f64; 2]], per_period: usize, noise: NoiseModel, sigma: f64, rx_energy: f64, rng: Rng, offset: f64) -> Option<IdealBins<'a>> {
         let shape = PulseShape::new(pulse);
         let dt = 1.0 / per_period as f64;
         let b_per_sym = shape.t_sym * per_period;
-        let nb = shape.span * per_period;
+        let nb = (shape.span + 1) * per_period;
         let sub = 64;
-        let p: Vec<f64> = (0..nb).map(|j| (0..sub).map(|k| shape.eval((j as f64 + (k as f64 + 0.5) / sub as f64) * dt)).sum::<f64>() * dt / sub as f64).collect();
+        let p: Vec<f64> = (0..nb).map(|j| (0..sub).map(|k| shape.eval((j as f64 + (k as f64 + 0.5) / sub as f64) * dt - offset)).sum::<f64>() * dt / sub as f64).collect();
         let nj = nb.div_ceil(b_per_sym);
         let taps = (0..b_per_sym).map(|ph| (0..nj).map(|i| p.get(ph + i * b_per_sym).cloned().unwrap_or(0.0)).collect()).collect();
         let wb = match noise {
@@ -452,6 +466,8 @@ pub struct Receiver {
     fft_buf: Vec<Complex64>,
     /// decided bits so far
     pub decided: Vec<u8>,
+    /// sums of |Re Y| and (Re Y)^2 over the decided bits (for [`Receiver::eye`])
+    soft: (f64, f64),
 }
 
 impl Receiver {
@@ -483,6 +499,7 @@ impl Receiver {
             fft: planner.plan_fft_forward(SUBCARRIERS),
             fft_buf: vec![Complex64::new(0.0, 0.0); SUBCARRIERS],
             decided: Vec::new(),
+            soft: (0.0, 0.0),
         })
     }
 
@@ -492,6 +509,16 @@ impl Receiver {
     pub fn tap_energy(&self) -> f64 {
         let dt = 1.0 / self.per_period as f64;
         1.0 / (self.taps.iter().map(|t| t * t).sum::<f64>() * dt)
+    }
+
+    /// A gain-invariant eye-opening metric (E|Re Y|)^2 / E (Re Y)^2: 1 without noise and ISI,
+    /// lower with either. A terminal picks its timing by it (no data needed).
+    pub fn eye(&self) -> f64 {
+        let n = self.decided.len() as f64;
+        if n == 0.0 || self.soft.1 == 0.0 {
+            return 0.0;
+        }
+        self.soft.0 * self.soft.0 / (n * self.soft.1)
     }
 
     /// Periods of u the receiver needs after the last symbol's start (pulse tail + timing).
@@ -539,6 +566,8 @@ impl Receiver {
         self.fft.process(&mut self.fft_buf);
         for b in &self.fft_buf {
             self.decided.push((b.re > 0.0) as u8);
+            self.soft.0 += b.re.abs();
+            self.soft.1 += b.re * b.re;
         }
         self.syms.clear();
     }

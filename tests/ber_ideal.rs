@@ -93,3 +93,18 @@ fn square_pulse_through_the_loop_with_the_sampled_inverse_is_ideal() {
         assert!(!r.diverged && lo <= r.ideal && r.ideal <= hi, "{db} dB: ideal {} outside [{lo}, {hi}]", r.ideal);
     }
 }
+
+#[test]
+fn synchronising_terminal_absorbs_a_clock_offset() {
+    // square pulse delayed by h/4 against the sampler: the relay with u_d[n] = v(n h) outputs v
+    // delayed by 3h/4 exactly, so a terminal that picks its timing by the eye metric gets the
+    // same decisions as behind the ideal relay (same bits and noise)
+    let p = RelayParams::preset(Pulse::Square);
+    let mut spec = BerSpec::new(Pulse::Square, 2.0, 19200, 5);
+    spec.offset = 0.25;
+    spec.rx_per_period = Some(4);
+    let (a, da) = sdrelay::ber::run_point_synced(&p, &Canceller::sample_inverse(&p).unwrap(), &spec).unwrap();
+    let (b, db) = sdrelay::ber::run_point_synced(&p, &Canceller::Bypass, &spec).unwrap();
+    assert_eq!((da, db), (0.75, 0.0));
+    assert!((a.errors as i64 - b.errors as i64).abs() <= 2, "{} vs {}", a.errors, b.errors);
+}

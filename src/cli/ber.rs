@@ -19,6 +19,8 @@ pub fn run(args: &Args) -> Result<()> {
     let phase_deg: f64 = args.get("phase-deg", 0.0)?;
     let r: Option<f64> = args.opt("r")?;
     let rx_delay: f64 = args.get("rx-delay", 0.0)?;
+    let offset: f64 = args.get("offset", 0.0)?;
+    let rx_bins: Option<usize> = args.opt("rx-bins")?;
     let json = args.flag("json")?;
     args.finish()?;
     if !(a2.is_finite() && a2 >= 0.0) {
@@ -41,6 +43,8 @@ pub fn run(args: &Args) -> Result<()> {
     let mut spec = BerSpec::new(pulse, ebn0, symbols, seed);
     spec.noise = noise;
     spec.rx_delay = rx_delay;
+    spec.offset = offset;
+    spec.rx_per_period = rx_bins;
     let t = std::time::Instant::now();
     let mut res = run_point(&truth, &k, &spec)?;
     res.canceller = kind.label().into();

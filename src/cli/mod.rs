@@ -16,7 +16,7 @@ commands:
   ber      one BER point, exact closed-loop simulation: --pulse square|rrc --ebn0 DB --a2 A
            --symbols S --seed K [--json] [--canceller proposed|discrete|none|ideal]
            [--design-a2 A] [--r R] [--phase-deg D] [--noise bandlimited|wideband|wideband:K]
-           [--rx-delay H]
+           [--rx-delay H] [--offset H] [--rx-bins B]
   paper    the whole BER study into results/: [--out DIR] [--seed K] [--symbols S] [--scale K]
            [--wideband K] [--threads T]
   fmu      build target/fmu/<ModelIdentifier>.fmu for every FMU [--out DIR]

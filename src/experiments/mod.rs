@@ -276,6 +276,8 @@ struct Job {
     true_params: RelayParams,
     canceller: std::sync::Arc<Canceller>,
     spec: BerSpec,
+    /// terminal timing chosen on a pilot run ([`crate::ber::run_point_synced`])
+    synced: bool,
 }
 
 /// Everything `sdrelay paper` produced, for the summary.
@@ -334,7 +336,7 @@ pub fn run_paper(opts: &PaperOptions) -> Result<PaperRun> {
                 for (kind, k) in &ks {
                     let mut spec = BerSpec::new(pulse, db, symbols, opts.seed);
                     spec.stream = stream_of(&fig, xi);
-                    jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: db, true_params: nominal.clone(), canceller: k.clone(), spec });
+                    jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: db, true_params: nominal.clone(), canceller: k.clone(), spec, synced: false });
                 }
             }
         }
@@ -349,7 +351,7 @@ pub fn run_paper(opts: &PaperOptions) -> Result<PaperRun> {
                     let mut spec = BerSpec::new(pulse, db, opts.symbols_a2_paper, opts.seed);
                     spec.noise = NoiseModel::Wideband { per_period: opts.wideband };
                     spec.stream = stream_of(&fig, xi);
-                    jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: db, true_params: nominal.clone(), canceller: k.clone(), spec });
+                    jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: db, true_params: nominal.clone(), canceller: k.clone(), spec, synced: false });
                 }
             }
         }
@@ -368,7 +370,7 @@ pub fn run_paper(opts: &PaperOptions) -> Result<PaperRun> {
                 for (series, k) in list {
                     let mut spec = BerSpec::new(pulse, 2.0, symbols, opts.seed);
                     spec.stream = stream_of(&fig, xi);
-                    jobs.push(Job { figure: fig.clone(), series, x: db, true_params: p.clone(), canceller: k, spec });
+                    jobs.push(Job { figure: fig.clone(), series, x: db, true_params: p.clone(), canceller: k, spec, synced: false });
                 }
             }
         }
@@ -385,12 +387,31 @@ pub fn run_paper(opts: &PaperOptions) -> Result<PaperRun> {
             for (xi, &a2) in xs.iter().enumerate() {
                 let mut spec = BerSpec::new(pulse, 2.0, opts.symbols_a2_paper, opts.seed);
                 spec.stream = stream_of(&fig, xi);
-                jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: a2, true_params: with_a2(pulse, a2), canceller: k.clone(), spec });
+                jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: a2, true_params: with_a2(pulse, a2), canceller: k.clone(), spec, synced: false });
+            }
+        }
+    }
+    // extension: the base station's symbol clock offset from the relay's sampler (the paper's
+    // pulses start on sampling instants); the terminal re-synchronises (timing from a pilot run)
+    for d in &designs {
+        let pulse = d.pulse;
+        let nominal = RelayParams::preset(pulse);
+        let fig = format!("ber_offset_{}", pulse.name());
+        for (xi, &off) in [0.0, 0.25, 0.5, 0.75].iter().enumerate() {
+            for kind in [Kind::Proposed, Kind::Discrete, Kind::Ideal] {
+                let mut spec = BerSpec::new(pulse, 2.0, opts.symbols_a2_paper, opts.seed);
+                spec.stream = stream_of(&fig, xi);
+                spec.offset = off;
+                spec.rx_per_period = Some(4);
+                jobs.push(Job { figure: fig.clone(), series: kind.label().into(), x: off, true_params: nominal.clone(), canceller: std::sync::Arc::new(canceller(kind, d, &nominal)?), spec, synced: true });
             }
         }
     }
     let t2 = Instant::now();
-    let results: Vec<Result<BerResult>> = jobs.par_iter().map(|j| run_point(&j.true_params, &j.canceller, &j.spec)).collect();
+    let results: Vec<Result<BerResult>> = jobs
+        .par_iter()
+        .map(|j| if j.synced { crate::ber::run_point_synced(&j.true_params, &j.canceller, &j.spec).map(|r| r.0) } else { run_point(&j.true_params, &j.canceller, &j.spec) })
+        .collect();
     let seconds_points = t2.elapsed().as_secs_f64();
     let mut points = Vec::with_capacity(jobs.len());
     for (j, r) in jobs.iter().zip(results) {
@@ -507,7 +528,15 @@ fn summary(opts: &PaperOptions, run: &PaperRun) -> String {
         }
         let r0 = &pts[0].result;
         let _ = writeln!(s, "\n## {f}\n\n![{f}]({f}.png)\n\n{} pulse, {} noise, {} bits a point.\n", r0.pulse, r0.noise, r0.bits);
-        let xname = if f.starts_with("ber_a2") { "a2 [dB]" } else if f.starts_with("robust") { "true a2" } else { "Eb/N0 [dB]" };
+        let xname = if f.starts_with("ber_a2") {
+            "a2 [dB]"
+        } else if f.starts_with("robust") {
+            "true a2"
+        } else if f.starts_with("ber_offset") {
+            "clock offset [h]"
+        } else {
+            "Eb/N0 [dB]"
+        };
         let _ = write!(s, "| {xname} | ideal Q(sqrt(2Eb/N0)) |");
         for se in &series {
             let _ = write!(s, " {se} |");

@@ -235,6 +235,18 @@ pub fn paper_figures(dir: &Path, run: &PaperRun) -> Result<Vec<String>> {
                 vlines: vec![(66.0206, "a2 = 2000".into())],
                 path: &path,
             }
+        } else if f.starts_with("ber_offset") {
+            Chart {
+                title: format!("BER vs base-station clock offset, a2 = 2000, 2 dB, {} pulse", r0.pulse),
+                caption: format!("{} pulse, {} noise, {} bits/point, seed {}. Bars: 95% Clopper-Pearson. Terminal timing chosen on a pilot run (h/4 grid)", r0.pulse, r0.noise, r0.bits, r0.seed),
+                x_label: "offset of the symbol clock from the relay's sampler [h]".into(),
+                x_range: (-0.05, 0.8),
+                y_min: y_floor(&pts).min(1e-2),
+                series: series_of(&pts),
+                reference: Some(("ideal value".into(), vec![(-0.05, r0.ideal), (0.8, r0.ideal)])),
+                vlines: vec![],
+                path: &path,
+            }
         } else {
             let xs: Vec<f64> = pts.iter().map(|p| p.x).collect();
             let (lo, hi) = (xs.iter().cloned().fold(f64::INFINITY, f64::min), xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
