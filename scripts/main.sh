@@ -9,3 +9,5 @@ for pulse in square rrc; do
   ./target/release/sdrelay design --pulse "$pulse" --out "results/design-$pulse.json"
 done
 ./target/release/sdrelay fmu
+# the paper's BER study: results/*.csv, results/*.png, results/summary.md
+./target/release/sdrelay paper
