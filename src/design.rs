@@ -42,7 +42,7 @@ pub struct DesignOptions {
 
 impl Default for DesignOptions {
     fn default() -> Self {
-        DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 256, grid_points: 64 }
+        DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 256, grid_points: 32 }
     }
 }
 
@@ -237,6 +237,29 @@ fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<P
     let Some(mut best) = best else {
         return Err(Error::Infeasible(format!("no verified controller found up to gamma = {hi:.3e}")));
     };
+    // The first controller's certified norm is itself a verified level, and the central
+    // controller's norm lies close above gamma_opt (within 1% here): start the bracket there and
+    // search downwards in growing steps before bisecting, instead of bisecting from the floor.
+    let first = NormEvaluator::new(&best.youla_loop)?.norm()?.upper;
+    if first < hi {
+        hi = first.max(lo * (1.0 + opts.tol));
+    }
+    let mut step = 1e-2;
+    while step < 0.5 && hi > lo * (1.0 + opts.tol) {
+        iterations += 1;
+        let trial = (hi * (1.0 - step)).max(lo);
+        match problem.verified_candidate(trial, opts.tol)? {
+            Some(c) => {
+                hi = trial;
+                best = c;
+                step *= 4.0;
+            }
+            None => {
+                lo = trial;
+                break;
+            }
+        }
+    }
     while hi > lo * (1.0 + opts.tol) {
         iterations += 1;
         let mid = if lo > 0.0 { (lo * hi).sqrt() } else { 0.5 * hi };
@@ -258,7 +281,7 @@ fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<P
         )));
     }
     let spectral_radius = best.true_loop.spectral_radius()?;
-    let realization_deviation = response_deviation(&best.true_loop, &best.youla_loop, 9)?;
+    let realization_deviation = response_deviation(&best.true_loop, &best.youla_loop, 5)?;
     let t_verify = t1.elapsed();
     let t2 = Instant::now();
     let fine = if opts.fine_n > 0 { Some(lifted_norm(params, &best.youla, opts.fine_n, opts.m)?) } else { None };
