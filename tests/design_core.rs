@@ -244,3 +244,29 @@ fn sampled_only_error_is_refused_with_a_reason() {
     let e = design_preset(Pulse::Square, 2000.0, &DesignOptions { n: 1, fine_n: 0, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("D12 lacks full column rank"), "{e}");
 }
+
+/// The synthesis run directly on the plant *with* the loop-back, here with L = 0 and biproper
+/// F and P so that D22 != 0 (the sample at n h sees u_d[n] through F and P), agrees with the
+/// Youla design: feasible just above its gamma, infeasible just below.
+#[test]
+fn direct_synthesis_with_d22_agrees_with_the_youla_design() {
+    let biproper = |num: Vec<f64>, den: Vec<f64>| Ss::from_tf_diag(&Tf::new(num, den), 2, "filter").unwrap();
+    let p = RelayParams {
+        l: 0.0,
+        a2: 1.0,
+        anti_alias: biproper(vec![0.5, 1.0], vec![0.25, 1.0]),
+        post: biproper(vec![0.2, 1.0], vec![0.01, 1.0]),
+        ..RelayParams::preset(Pulse::Square)
+    };
+    let opts = DesignOptions { n: 8, fine_n: 0, ..Default::default() };
+    let d = design(&p, &opts).unwrap();
+    let g = regularized(&lift(&p, opts.n, 0).unwrap().plant, opts.eps);
+    assert!(la::norm_max(&g.d22) > 1e-3, "the test needs D22 != 0");
+    let fi = FullInfoProblem::new(&g.a, &g.b1, &g.b2, &g.c1, &g.d11, &g.d12).unwrap();
+    let above = d.gamma * (1.0 + 1e-4);
+    let k = sdrelay::hinf::central_controller(&g, &fi, above).unwrap().expect("feasible above the Youla gamma");
+    let cl = g.close_loop(&k).unwrap();
+    assert!(cl.spectral_radius().unwrap() < 1.0);
+    assert!(hinf_norm(&cl, 64).unwrap().upper <= above);
+    assert!(sdrelay::hinf::central_controller(&g, &fi, d.gamma * (1.0 - 1e-3)).unwrap().is_none(), "feasible below the optimum");
+}
