@@ -2,7 +2,9 @@
 # Python packages are pinned in tests/python/requirements.txt; the venv lives in .venv.
 VENV="${VENV:-$PWD/.venv}"
 need_apt=()
-command -v clang >/dev/null 2>&1 || [ -e /usr/lib/llvm-14/lib/libclang.so ] || ls /usr/lib/x86_64-linux-gnu/libclang*.so* >/dev/null 2>&1 || need_apt+=(libclang-dev)
+# bindgen (rust-fmi's fmi-sys, tests/rust-fmi) loads libclang.so; libclang-cpp.so, which the base
+# image ships, is not it
+ls /usr/lib/llvm-*/lib/libclang.so* /usr/lib/x86_64-linux-gnu/libclang-[0-9]*.so* >/dev/null 2>&1 || need_apt+=(libclang-dev)
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
