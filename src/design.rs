@@ -35,6 +35,9 @@ pub struct DesignOptions {
     pub grid_points: usize,
 }
 
+/// Largest frequency grid of the norm cross-check.
+pub const MAX_GRID_POINTS: usize = 100_000;
+
 impl Default for DesignOptions {
     fn default() -> Self {
         DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 256, grid_points: 64 }
@@ -48,6 +51,10 @@ impl DesignOptions {
         }
         if !(self.tol.is_finite() && self.tol >= 1e-12 && self.tol <= 0.1) {
             return Err(Error::param("tol", format!("must be in [1e-12, 0.1], got {}", self.tol)));
+        }
+        if self.grid_points > MAX_GRID_POINTS {
+            // the cross-check evaluates one SVD a point: an unbounded count is an unbounded loop
+            return Err(Error::param("grid_points", format!("must be at most {MAX_GRID_POINTS}, got {}", self.grid_points)));
         }
         if self.fine_n > crate::plant::MAX_LIFTING {
             return Err(Error::param("fine_n", format!("must be at most {}, got {}", crate::plant::MAX_LIFTING, self.fine_n)));
