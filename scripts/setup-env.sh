@@ -5,6 +5,8 @@ need_apt=()
 # bindgen (rust-fmi's fmi-sys, tests/rust-fmi) loads libclang.so; libclang-cpp.so, which the base
 # image ships, is not it
 ls /usr/lib/llvm-*/lib/libclang.so* /usr/lib/x86_64-linux-gnu/libclang-[0-9]*.so* >/dev/null 2>&1 || need_apt+=(libclang-dev)
+# the BER figures (sdrelay paper) draw text with a TrueType font read at run time
+[ -e /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need_apt+=(fonts-dejavu-core)
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null

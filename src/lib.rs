@@ -14,6 +14,10 @@ pub mod linalg;
 pub mod lti;
 pub mod plant;
 pub mod riccati;
+pub mod sim;
+pub mod ofdm;
+pub mod ber;
+pub mod experiments;
 
 pub use error::{Error, Result};
 

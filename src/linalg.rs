@@ -5,7 +5,7 @@
 //! approximant) and block builders used by the plant and the lifting.
 
 use crate::error::{Error, Result};
-use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::linalg::solvers::Solve;
 use faer::{c64, Mat, MatRef, Side};
 
 pub type M = Mat<f64>;
@@ -104,8 +104,9 @@ pub fn blkdiag(parts: &[&M]) -> M {
     out
 }
 
-/// Solves A X = B with full-pivoting LU. Fails on a singular A: a non-finite solution, or a
-/// reciprocal condition estimate (max-norms of A and of its computed inverse) below 1e-15.
+/// Solves A X = B with full-pivoting LU. Fails on a numerically singular A: a non-finite
+/// solution, or a pivot ratio min|u_ii| / max|u_ii| below 1e-14 (with full pivoting the pivots
+/// decrease, and this ratio tracks the reciprocal condition number within a modest factor).
 /// Meant for the small matrices this crate inverts (state and channel dimensions).
 pub fn solve(a: &M, b: &M, what: &str) -> Result<M> {
     if a.nrows() != a.ncols() || a.nrows() != b.nrows() {
@@ -115,14 +116,16 @@ pub fn solve(a: &M, b: &M, what: &str) -> Result<M> {
         return Ok(b.clone());
     }
     let lu = a.full_piv_lu();
+    let u = lu.U();
+    let pivots = (0..a.nrows()).map(|i| u[(i, i)].abs());
+    let (lo, hi) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p), hi.max(p)));
+    let ratio = lo / hi;
+    if !(ratio >= 1e-14) {
+        return Err(Error::numerical(format!("{what}: matrix is singular to working precision (pivot ratio {ratio:.1e})")));
+    }
     let x = lu.solve(b);
     if !all_finite(&x) {
         return Err(Error::numerical(format!("{what}: matrix is singular (non-finite solution)")));
-    }
-    let inv_norm = norm_max(&lu.inverse());
-    let rcond = 1.0 / (norm_max(a) * inv_norm * a.nrows() as f64);
-    if !(rcond > 1e-15) {
-        return Err(Error::numerical(format!("{what}: matrix is singular to working precision (rcond {rcond:.1e})")));
     }
     Ok(x)
 }
@@ -164,7 +167,10 @@ pub fn solve_lower_t(l: &M, b: &M) -> M {
     x
 }
 
-/// Eigenvalues of a general real square matrix.
+/// Eigenvalues of a general real square matrix, after balancing (as LAPACK's dgeev does).
+/// Balancing is not only for accuracy: faer 0.24's real Schur was seen to loop without end
+/// in its block-swap step on an unbalanced, mostly-zero closed-loop matrix (88x88, entries up to
+/// 2e4) that it solves in 2 ms once balanced.
 pub fn eigvals(a: &M) -> Result<Vec<c64>> {
     if a.nrows() == 0 {
         return Ok(vec![]);
@@ -172,11 +178,50 @@ pub fn eigvals(a: &M) -> Result<Vec<c64>> {
     if !all_finite(a) {
         return Err(Error::numerical("eigenvalues of a matrix with non-finite entries"));
     }
-    a.eigenvalues().map_err(|e| Error::numerical(format!("eigenvalue iteration failed: {e:?}")))
+    let n = a.nrows();
+    let mut balanced = a.clone();
+    balance(&mut balanced, &mut zeros(n, 0), &mut zeros(0, n));
+    balanced.eigenvalues().map_err(|e| Error::numerical(format!("eigenvalue iteration failed: {e:?}")))
 }
 
 pub fn spectral_radius(a: &M) -> Result<f64> {
     Ok(eigvals(a)?.iter().map(|z| z.norm()).fold(0.0, f64::max))
+}
+
+/// Diagonal similarity (powers of 2, Osborne's iteration) equalising the off-diagonal row norms
+/// of [A B] and column norms of [A; C]. Canonical forms of stiff filters such as 1/(0.001 s + 1),
+/// and closed loops holding a large loop gain in a few entries, are otherwise badly scaled, and
+/// every Riccati or Hamiltonian eigenvalue problem downstream inherits it. Exact in floating
+/// point (powers of 2), transfer function unchanged.
+pub fn balance(a: &mut M, b: &mut M, c: &mut M) {
+    let n = a.nrows();
+    for _ in 0..32 {
+        let mut changed = false;
+        for i in 0..n {
+            let row: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].powi(2)).sum::<f64>() + (0..b.ncols()).map(|j| b[(i, j)].powi(2)).sum::<f64>();
+            let col: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].powi(2)).sum::<f64>() + (0..c.nrows()).map(|j| c[(j, i)].powi(2)).sum::<f64>();
+            if row == 0.0 || col == 0.0 {
+                continue;
+            }
+            let d = 2f64.powi(((row / col).sqrt().log2() / 2.0).round() as i32);
+            if d != 1.0 {
+                changed = true;
+                for j in 0..n {
+                    a[(i, j)] /= d;
+                    a[(j, i)] *= d;
+                }
+                for j in 0..b.ncols() {
+                    b[(i, j)] /= d;
+                }
+                for j in 0..c.nrows() {
+                    c[(j, i)] *= d;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
 }
 
 /// Eigenvalues (ascending) and orthonormal eigenvectors of a symmetric matrix.
@@ -204,13 +249,16 @@ pub fn sigma_max(a: &M) -> Result<f64> {
     Ok(s.first().cloned().unwrap_or(0.0))
 }
 
-/// Largest singular value of a complex matrix.
+/// Largest singular value of a complex matrix, as the square root of the largest eigenvalue of
+/// the smaller Gram matrix (several times cheaper than an SVD; the largest singular value keeps
+/// full relative accuracy, the small ones, not needed here, would not).
 pub fn sigma_max_c(a: &Mat<c64>) -> Result<f64> {
     if a.nrows() == 0 || a.ncols() == 0 {
         return Ok(0.0);
     }
-    let s = a.singular_values().map_err(|e| Error::numerical(format!("complex SVD failed: {e:?}")))?;
-    Ok(s.first().cloned().unwrap_or(0.0))
+    let gram = if a.nrows() <= a.ncols() { a * a.adjoint() } else { a.adjoint() * a };
+    let ev = gram.self_adjoint_eigenvalues(Side::Lower).map_err(|e| Error::numerical(format!("Hermitian eigenvalues failed: {e:?}")))?;
+    Ok(ev.last().cloned().unwrap_or(0.0).max(0.0).sqrt())
 }
 
 /// Matrix exponential e^A by scaling and squaring with the degree-13 Padé approximant

@@ -105,9 +105,9 @@ impl Ss {
         }
     }
 
-    /// See [`balance`].
+    /// See [`la::balance`].
     pub fn balanced(mut self) -> Ss {
-        balance(&mut self.a, &mut self.b, &mut self.c);
+        la::balance(&mut self.a, &mut self.b, &mut self.c);
         self
     }
 
@@ -130,42 +130,6 @@ impl Ss {
 
     pub fn to_data(&self) -> SsData {
         SsData { a: la::to_rows(self.a.as_ref()), b: la::to_rows(self.b.as_ref()), c: la::to_rows(self.c.as_ref()), d: la::to_rows(self.d.as_ref()) }
-    }
-}
-
-/// Diagonal similarity (powers of 2, Osborne's iteration) equalising the off-diagonal row norms
-/// of [A B] and column norms of [A; C]. Canonical forms of stiff filters such as 1/(0.001 s + 1),
-/// and closed loops holding a large loop gain in a few entries, are otherwise badly scaled, and
-/// every Riccati or Hamiltonian eigenvalue problem downstream inherits it. Exact in floating
-/// point (powers of 2), transfer function unchanged.
-pub fn balance(a: &mut M, b: &mut M, c: &mut M) {
-    let n = a.nrows();
-    for _ in 0..32 {
-        let mut changed = false;
-        for i in 0..n {
-            let row: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)].powi(2)).sum::<f64>() + (0..b.ncols()).map(|j| b[(i, j)].powi(2)).sum::<f64>();
-            let col: f64 = (0..n).filter(|&j| j != i).map(|j| a[(j, i)].powi(2)).sum::<f64>() + (0..c.nrows()).map(|j| c[(j, i)].powi(2)).sum::<f64>();
-            if row == 0.0 || col == 0.0 {
-                continue;
-            }
-            let d = 2f64.powi(((row / col).sqrt().log2() / 2.0).round() as i32);
-            if d != 1.0 {
-                changed = true;
-                for j in 0..n {
-                    a[(i, j)] /= d;
-                    a[(j, i)] *= d;
-                }
-                for j in 0..b.ncols() {
-                    b[(i, j)] /= d;
-                }
-                for j in 0..c.nrows() {
-                    c[(j, i)] *= d;
-                }
-            }
-        }
-        if !changed {
-            break;
-        }
     }
 }
 
@@ -264,9 +228,9 @@ impl Dss {
     pub fn spectral_radius(&self) -> Result<f64> {
         la::spectral_radius(&self.a)
     }
-    /// See [`balance`].
+    /// See [`la::balance`].
     pub fn balanced(mut self) -> Dss {
-        balance(&mut self.a, &mut self.b, &mut self.c);
+        la::balance(&mut self.a, &mut self.b, &mut self.c);
         self
     }
     /// The dual system (A', C', B', D'): same H-infinity norm, same poles.
@@ -278,18 +242,45 @@ impl Dss {
     }
     /// Frequency response D + C (zI - A)^{-1} B at z = e^{i theta}.
     pub fn freq_response(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
-        use faer::c64;
+        FreqResponse::new(self).at(theta)
+    }
+}
+
+/// Repeated evaluation of a frequency response: the complex copies of B, C, D are made once.
+/// Solves with partial pivoting (zI - A is well conditioned on the unit circle for a stable A).
+pub struct FreqResponse {
+    a: faer::Mat<faer::c64>,
+    b: faer::Mat<faer::c64>,
+    pub c: faer::Mat<faer::c64>,
+    pub d: faer::Mat<faer::c64>,
+}
+
+impl FreqResponse {
+    pub fn new(sys: &Dss) -> FreqResponse {
+        let cm = |m: &M| faer::Mat::<faer::c64>::from_fn(m.nrows(), m.ncols(), |i, j| faer::c64::new(m[(i, j)], 0.0));
+        FreqResponse { a: cm(&sys.a), b: cm(&sys.b), c: cm(&sys.c), d: cm(&sys.d) }
+    }
+
+    /// (zI - A)^{-1} B at z = e^{i theta}.
+    pub fn resolvent_b(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
         use faer::linalg::solvers::Solve;
-        let n = self.order();
-        let z = c64::new(theta.cos(), theta.sin());
-        let cm = |m: &M| faer::Mat::<c64>::from_fn(m.nrows(), m.ncols(), |i, j| c64::new(m[(i, j)], 0.0));
-        let mut d = cm(&self.d);
-        if n > 0 {
-            let zia = faer::Mat::<c64>::from_fn(n, n, |i, j| (if i == j { z } else { c64::new(0.0, 0.0) }) - c64::new(self.a[(i, j)], 0.0));
-            let x = zia.full_piv_lu().solve(&cm(&self.b));
-            d = d + &cm(&self.c) * &x;
+        let z = faer::c64::new(theta.cos(), theta.sin());
+        let mut zia = -&self.a;
+        for i in 0..self.a.nrows() {
+            zia[(i, i)] += z;
         }
-        Ok(d)
+        let x = zia.partial_piv_lu().solve(&self.b);
+        if (0..x.ncols()).any(|j| (0..x.nrows()).any(|i| !(x[(i, j)].re.is_finite() && x[(i, j)].im.is_finite()))) {
+            return Err(Error::numerical(format!("frequency response at theta = {theta}: zI - A is singular")));
+        }
+        Ok(x)
+    }
+
+    pub fn at(&self, theta: f64) -> Result<faer::Mat<faer::c64>> {
+        if self.a.nrows() == 0 {
+            return Ok(self.d.clone());
+        }
+        Ok(&self.d + &self.c * &self.resolvent_b(theta)?)
     }
 }
 
@@ -324,6 +315,22 @@ impl GenPlant {
     }
     pub fn n_y(&self) -> usize {
         self.c2.nrows()
+    }
+
+    /// The plant on a subset of its states. Exact when the dropped states are unobservable
+    /// (they feed neither the kept states nor z, y) or unreachable (nothing drives them).
+    pub fn restrict(&self, keep: &[usize]) -> GenPlant {
+        let k = keep.len();
+        let rows = |m: &M| M::from_fn(k, m.ncols(), |i, j| m[(keep[i], j)]);
+        let cols = |m: &M| M::from_fn(m.nrows(), k, |i, j| m[(i, keep[j])]);
+        GenPlant {
+            a: M::from_fn(k, k, |i, j| self.a[(keep[i], keep[j])]),
+            b1: rows(&self.b1),
+            b2: rows(&self.b2),
+            c1: cols(&self.c1),
+            c2: cols(&self.c2),
+            ..self.clone()
+        }
     }
 
     /// The measured loop u -> y alone.
