@@ -137,18 +137,18 @@ unsafe fn bench() {
     ok(fmi3FreeFMUState(p, &mut st), "free");
     println!("memory: one initialised RelayStation instance holds about {} bytes (instance, store, engine, step cache, canceller); its serialized FMU state is {size} bytes", instance_heap_bytes(p));
     fmi3FreeInstance(p);
-    // the same exact simulation without the FMI layer: the engine the FMU runs
-    use sdrelay::fmu::models::{engine::*, synth::*};
+    // the same exact simulation without the FMI layer: the library's event-driven loop the FMU runs
+    use sdrelay::fmu::models::synth::*;
     let mut store = sdrelay::fmu::fmi3::store::Store::new(&rs::SPEC);
     let lp = read_params(&store, &sdrelay::fmu::models::relay_station::VRS.params).unwrap();
     let syn = synthesize(&lp).unwrap();
-    let mut l = Loop::new(Analog::new(&lp.p).unwrap(), Delay::new(lp.p.l), Some(syn.canceller), lp.p.h, 0.0, false);
+    let mut l = sdrelay::sim::events::EventLoop::new(&lp.p, Some(syn.canceller), 0.0, false).unwrap();
     let t1 = Instant::now();
     let mut acc2 = 0.0;
     for (k, v) in sig.iter().enumerate() {
         let t = k as f64 * 0.25;
         l.advance(t, t + 0.25, *v).unwrap();
-        acc2 += l.analog.u(&l.x)[0];
+        acc2 += l.u()[0];
     }
     let direct = t1.elapsed().as_secs_f64();
     store.set(rs::A2, 0.0);

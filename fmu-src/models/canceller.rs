@@ -3,19 +3,22 @@
 //! (direct feedthrough, declared in the ModelStructure); the sample is committed by the next
 //! fmi3DoStep. Inside a longer step the input is held, so samples inside it see the same y.
 
-use super::engine::{tolerance, Canceller};
 use super::specs::canceller as md;
+use super::state::{load_ctrl, save_ctrl};
 use super::station::check_inputs;
 use super::synth::{read_params, synthesize, ParamVrs};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
+use crate::sim::closed::{Canceller, Ctrl};
+use crate::sim::events::{event_tolerance, OVERFLOW_LIMIT};
 
 static PARAMS: ParamVrs = ParamVrs { h: Some(md::H), a1: md::A1, a2: md::A2, r: md::R, l: md::L, f: md::F, t_p: md::T_P, t_f: md::T_F, w: Some(md::W), n: Some(md::N), eps: Some(md::EPS), kind: Some(md::CANCELLER) };
 
 #[derive(Clone, Default)]
 pub struct CancellerModel {
-    k: Option<Canceller>,
+    /// the canceller as designed and its runtime form
+    k: Option<(Canceller, Ctrl)>,
     h: f64,
     t0: f64,
     k_next: u64,
@@ -27,7 +30,7 @@ impl CancellerModel {
         self.t0 + self.k_next as f64 * self.h
     }
     fn due(&self, t: f64) -> bool {
-        self.k.is_some() && self.next_sample() <= t + tolerance(self.h, t)
+        self.k.is_some() && self.next_sample() <= t + event_tolerance(self.h, t)
     }
 }
 
@@ -39,15 +42,16 @@ impl Model for CancellerModel {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
         let lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
+        let k = Ctrl::new(&syn.canceller).map_err(|e| e.to_string())?.ok_or("the canceller FMU needs a canceller")?;
         s.set(md::GAMMA, syn.gamma);
-        s.set(md::CANCELLER_ORDER, syn.canceller.order() as f64);
-        *self = CancellerModel { k: Some(syn.canceller), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
+        s.set(md::CANCELLER_ORDER, k.state_len() as f64);
+        *self = CancellerModel { k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
         Ok(())
     }
 
     fn compute(&mut self, s: &mut Store, t: f64) {
         let ud = match &self.k {
-            Some(k) if self.due(t) => k.output(s.get2(md::Y_I, md::Y_Q)).0,
+            Some((_, k)) if self.due(t) => k.output(s.get2(md::Y_I, md::Y_Q)),
             _ => self.ud,
         };
         s.set2(md::UD_I, md::UD_Q, ud);
@@ -56,11 +60,11 @@ impl Model for CancellerModel {
     fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
         let y = check_inputs(s, &[md::Y_I, md::Y_Q], t)?;
         let t_end = t + dt;
-        let tol_end = tolerance(self.h, t_end);
+        let tol_end = event_tolerance(self.h, t_end);
         while self.k.is_some() && (self.due(t) || self.next_sample() < t_end - tol_end) {
-            let k = self.k.as_mut().unwrap();
+            let k = &mut self.k.as_mut().unwrap().1;
             self.ud = k.sample(y);
-            if !k.finite() {
+            if !k.bounded(OVERFLOW_LIMIT) {
                 return Err(format!("the canceller state diverged at t = {}", self.next_sample()));
             }
             self.k_next += 1;
@@ -77,8 +81,8 @@ impl Model for CancellerModel {
 
     fn save(&self, w: &mut Writer) {
         w.bool(self.k.is_some());
-        if let Some(k) = &self.k {
-            k.save(w);
+        if let Some((c, k)) = &self.k {
+            save_ctrl(w, c, k);
         }
         w.f64(self.h);
         w.f64(self.t0);
@@ -87,7 +91,7 @@ impl Model for CancellerModel {
         w.f64(self.ud[1]);
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
-        let k = if r.bool()? { Some(Canceller::load(r)?) } else { None };
+        let k = if r.bool()? { Some(load_ctrl(r)?) } else { None };
         *self = CancellerModel { k, h: r.f64()?, t0: r.f64()?, k_next: r.u64()?, ud: [r.f64()?, r.f64()?] };
         Ok(())
     }
@@ -95,6 +99,6 @@ impl Model for CancellerModel {
         Box::new(self.clone())
     }
     fn heap_bytes(&self) -> usize {
-        std::mem::size_of::<Self>() + self.k.as_ref().map_or(0, |k| k.heap_bytes())
+        std::mem::size_of::<Self>() + self.k.as_ref().map_or(0, |(_, k)| k.heap_bytes())
     }
 }

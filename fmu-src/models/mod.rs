@@ -1,12 +1,13 @@
 //! The four FMUs. Each model file is small: its value-reference table (generated from its
-//! modelDescription by build.rs) and a factory; the dynamics live in `engine`, the parameter
-//! handling and the canceller synthesis in `synth`.
+//! modelDescription by build.rs) and a factory. The dynamics are the library's exact simulator
+//! (`sdrelay::sim::events` on `sim::analog` and `sim::closed`); the parameter handling and the
+//! canceller synthesis live in `synth`, the exact serialization of FMU states in `state`.
 
 pub mod canceller;
-pub mod engine;
 pub mod relay_plant;
 pub mod relay_station;
 pub mod relay_station_clocked;
+pub mod state;
 pub mod station;
 pub mod synth;
 

@@ -2,11 +2,15 @@
 //! (internal sampling: time events at t0 + k h) and `RelayStationClocked` (sampling by the
 //! periodic input Clock). The two model files only give their value-reference tables.
 
-use super::engine::{Analog, Delay, Loop, NX};
+use super::state::{load_loop, save_loop};
 use super::synth::{read_params, synthesize, ParamVrs};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
+use crate::sim::events::{EventLoop, OVERFLOW_LIMIT};
+
+/// The continuous states of the modelDescription: x_F, x_P, x_Pd (two each, I and Q).
+pub const NX: usize = 6;
 
 pub struct StationVrs {
     pub v: [u32; 2],
@@ -28,12 +32,34 @@ pub struct StationVrs {
 #[derive(Clone)]
 pub struct Station {
     pub vrs: &'static StationVrs,
-    pub lp: Option<Loop>,
+    pub lp: Option<EventLoop>,
+    /// With a static F (T_F = 0) the loop has no x_F: the modelDescription's two x_F states are
+    /// then inert (derivative 0, seen by nothing) and keep the values set here.
+    inert_xf: [f64; 2],
 }
 
 impl Station {
     pub fn new(vrs: &'static StationVrs) -> Station {
-        Station { vrs, lp: None }
+        Station { vrs, lp: None, inert_xf: [0.0; 2] }
+    }
+
+    /// The loop's states in the modelDescription's order (the inert x_F in front when F is static).
+    fn states(&self, l: &EventLoop, x: &mut [f64]) {
+        let lx = l.x();
+        let pad = NX - lx.len();
+        x[..pad].copy_from_slice(&self.inert_xf[..pad]);
+        x[pad..].copy_from_slice(lx);
+    }
+    fn set_loop_states(&mut self, x: &[f64]) {
+        let Some(l) = &mut self.lp else { return };
+        let pad = NX - l.x().len();
+        self.inert_xf[..pad].copy_from_slice(&x[..pad]);
+        l.set_x(&x[pad..]);
+    }
+    fn loop_derivatives(l: &EventLoop, v: [f64; 2], dx: &mut [f64]) {
+        let pad = NX - l.x().len();
+        dx[..pad].iter_mut().for_each(|d| *d = 0.0);
+        l.derivative(v, &mut dx[pad..]);
     }
 
     fn v(&self, s: &Store) -> [f64; 2] {
@@ -60,16 +86,20 @@ impl Model for Station {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
         let lp = read_params(s, &self.vrs.params).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
-        let analog = Analog::new(&lp.p)?;
-        let order = syn.canceller.order();
-        let mut l = Loop::new(analog, Delay::new(lp.p.l), Some(syn.canceller), lp.p.h, t0, self.vrs.clock.is_some());
-        for (k, vr) in self.vrs.states.iter().enumerate() {
-            l.x[k] = s.get(*vr);
+        let l = EventLoop::new(&lp.p, Some(syn.canceller), t0, self.vrs.clock.is_some()).map_err(|e| e.to_string())?;
+        let n = l.x().len();
+        if n != 4 && n != NX {
+            return Err(format!("the loop has {n} analog states; the modelDescription has {NX} (F of order 0 or 2, P of order 2)"));
         }
-        super::engine::check_finite(&l.x, t0)?;
         s.set(self.vrs.gamma, syn.gamma);
-        s.set(self.vrs.order, order as f64);
+        s.set(self.vrs.order, l.canceller_order() as f64);
+        let x: Vec<f64> = self.vrs.states.iter().map(|vr| s.get(*vr)).collect();
+        if let Some(k) = x.iter().position(|v| !(v.abs() < OVERFLOW_LIMIT)) {
+            let name = s.spec.var(self.vrs.states[k]).map_or("?", |v| v.name);
+            return Err(format!("the start value of state `{name}` = {:e} is not finite or too large", x[k]));
+        }
         self.lp = Some(l);
+        self.set_loop_states(&x);
         Ok(())
     }
 
@@ -79,9 +109,9 @@ impl Model for Station {
         // ud is the held value driving P; a sample due at t is taken by the next fmi3DoStep (or
         // fmi3UpdateDiscreteStates) with the input set for it. Clocked: while the clock is active
         // the clocked variables show the sample being taken.
-        let (ys, ud) = if self.clock_active(s) { l.preview(v) } else { (l.ys, l.ud) };
-        let u = l.analog.u(&l.x);
-        let y = l.analog.y(&l.x, &l.w(v));
+        let (ys, ud) = if self.clock_active(s) { l.preview(v) } else { (l.last_sample(), l.held()) };
+        let u = l.u();
+        let y = l.y(v);
         let vr = self.vrs;
         s.set2(vr.u[0], vr.u[1], u);
         s.set2(vr.y[0], vr.y[1], y);
@@ -90,10 +120,11 @@ impl Model for Station {
         if let Some(ysv) = vr.ys {
             s.set2(ysv[0], ysv[1], ys);
         }
-        let mut dx = [0.0; NX];
-        l.analog.derivative(&l.x, &l.w(v), &mut dx);
+        let (mut x, mut dx) = ([0.0; NX], [0.0; NX]);
+        self.states(l, &mut x);
+        Self::loop_derivatives(l, v, &mut dx);
         for k in 0..NX {
-            s.set(vr.states[k], l.x[k]);
+            s.set(vr.states[k], x[k]);
             s.set(vr.derivatives[k], dx[k]);
         }
     }
@@ -101,7 +132,7 @@ impl Model for Station {
     fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
         let v = check_inputs(s, &self.vrs.v, t)?;
         let l = self.lp.as_mut().ok_or("not initialised")?;
-        l.advance(t, t + dt, v)
+        l.advance(t, t + dt, v).map_err(|e| e.to_string())
     }
 
     fn n_states(&self) -> usize {
@@ -109,17 +140,15 @@ impl Model for Station {
     }
     fn get_states(&self, x: &mut [f64]) {
         if let Some(l) = &self.lp {
-            x.copy_from_slice(&l.x);
+            self.states(l, x);
         }
     }
     fn set_states(&mut self, x: &[f64]) {
-        if let Some(l) = &mut self.lp {
-            l.x.copy_from_slice(x);
-        }
+        self.set_loop_states(x);
     }
     fn derivatives(&self, s: &Store, _t: f64, dx: &mut [f64]) {
         if let Some(l) = &self.lp {
-            l.analog.derivative(&l.x, &l.w(self.v(s)), dx);
+            Self::loop_derivatives(l, self.v(s), dx);
         }
     }
 
@@ -127,10 +156,11 @@ impl Model for Station {
         let active = self.clock_active(s);
         let v = check_inputs(s, &self.vrs.v, t)?;
         let l = self.lp.as_mut().ok_or("not initialised")?;
-        l.process_due(t, v)?;
+        let err = |e: crate::Error| e.to_string();
+        l.process_due(t, v).map_err(err)?;
         if active {
-            l.sample(v, t)?;
-            l.process_due(t, v)?;
+            l.sample(v, t).map_err(err)?;
+            l.process_due(t, v).map_err(err)?;
         }
         Ok(l.next_event())
     }
@@ -142,11 +172,17 @@ impl Model for Station {
     fn save(&self, w: &mut Writer) {
         w.bool(self.lp.is_some());
         if let Some(l) = &self.lp {
-            l.save(w);
+            save_loop(w, l);
         }
+        w.f64(self.inert_xf[0]);
+        w.f64(self.inert_xf[1]);
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
-        self.lp = if r.bool()? { Some(Loop::load(r)?) } else { None };
+        self.lp = if r.bool()? { Some(load_loop(r)?) } else { None };
+        self.inert_xf = [r.f64()?, r.f64()?];
+        if self.lp.as_ref().is_some_and(|l| l.x().len() != 4 && l.x().len() != NX) {
+            return Err("serialized loop has the wrong number of analog states".into());
+        }
         Ok(())
     }
     fn box_clone(&self) -> Box<dyn Model> {

@@ -7,12 +7,12 @@
 //! Designs are cached per process by the bits of their parameters: instances with the same
 //! parameters share one synthesis.
 
-use super::engine::{Canceller, DSys};
 use crate::error::{Error, Result};
 use crate::fmu::fmi3::store::Store;
 use crate::linalg::{self as la};
 use crate::lti::{Dss, Ss, Tf};
 use crate::plant::{Pulse, RelayParams};
+use crate::sim::closed::Canceller;
 
 /// The value references of the loop parameters in one modelDescription (`None`: the FMU does
 /// not have that parameter).
@@ -110,8 +110,7 @@ pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
     if lp.ideal {
         let g22 = g22_exact(&lp.p, lp.n)?;
         let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
-        let canceller = Canceller::new(DSys::from_dss(&q), DSys::from_dss(&g22)).map_err(|e| Error::numerical(e))?;
-        return Ok(Synthesis { canceller, gamma: f64::NAN, method: "ideal internal model Q = I" });
+        return Ok(Synthesis { canceller: Canceller::InternalModel { q, g22 }, gamma: f64::NAN, method: "ideal internal model Q = I" });
     }
     let key = cache_key(lp);
     if let Some((_, c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
@@ -125,7 +124,7 @@ pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
             return Err(Error::numerical(format!("the design's {name} is {}x{}, expected 2x2", sys.outputs(), sys.inputs())));
         }
     }
-    let canceller = Canceller::new(DSys::from_dss(&im.q), DSys::from_dss(&im.g22)).map_err(|e| Error::numerical(e))?;
+    let canceller = Canceller::InternalModel { q: im.q.clone(), g22: im.g22.clone() };
     let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
     if cache.len() >= 64 {
         cache.clear();

@@ -89,6 +89,8 @@ pub struct AnalogRelay {
     cu: Fm,
     du: Fm,
     cud: Fm,
+    /// [A B] for the derivative
+    ab: Fm,
     cache: Vec<Arc<StepMats>>,
 }
 
@@ -132,6 +134,7 @@ impl AnalogRelay {
         la::put(&mut cu, 0, op, &pp.c);
         let mut cud = la::zeros(2, n);
         la::put(&mut cud, 0, opd, &pp.c);
+        let ab = Fm::from_m(&la::hcat(&[&a, &b]));
         Ok(AnalogRelay {
             nf,
             np,
@@ -144,6 +147,7 @@ impl AnalogRelay {
             cu: Fm::from_m(&cu),
             du: Fm::from_m(&pp.d),
             cud: Fm::from_m(&cud),
+            ab,
             cache: Vec::new(),
         })
     }
@@ -156,6 +160,21 @@ impl AnalogRelay {
     /// The continuous dynamics dx = A x + B [v; u_now; u_del] (for reference integrators).
     pub fn dynamics(&self) -> (&M, &M) {
         (&self.a, &self.b)
+    }
+
+    /// The continuous derivative dx/dt = A x + B [v; u_now; u_del] (v at this instant; the
+    /// slope of `inp` plays no role). `dx` must have length `n_states()`.
+    pub fn derivative(&self, x: &[f64], inp: &AnalogInput, dx: &mut [f64]) {
+        let mut z = Vec::with_capacity(x.len() + 6);
+        z.extend_from_slice(x);
+        z.extend_from_slice(&[inp.v[0], inp.v[1], inp.u_now[0], inp.u_now[1], inp.u_del[0], inp.u_del[1]]);
+        dx.iter_mut().for_each(|d| *d = 0.0);
+        self.ab.mul_add(&z, dx);
+    }
+
+    /// Heap bytes of the cached step matrices (for memory reports).
+    pub fn cache_bytes(&self) -> usize {
+        self.cache.iter().map(|m| 8 * [&m.phi, &m.gam, &m.gam1, &m.iphi, &m.igam, &m.igam1, &m.fused, &m.fused_zoh].iter().map(|f| f.data.len()).sum::<usize>()).sum()
     }
 
     /// Whether F has states, i.e. whether the intersample course of v matters to the loop

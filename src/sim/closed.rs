@@ -59,8 +59,10 @@ impl Canceller {
 /// Filter: cu = C_K, du = D_K, upd = [A_K B_K 0]. Internal model (xi = [x_Q; x_G]):
 /// u = M (C_Q x_Q - D_Q C_G x_G + D_Q y) with M = (I + D_Q D_G)^-1, e = y - C_G x_G - D_G u,
 /// x_Q+ = A_Q x_Q + B_Q e, x_G+ = A_G x_G + B_G u. Forward: no state, du = I.
+/// Used by [`LoopSim`] and, through [`Ctrl::output`] and [`Ctrl::sample`], by the event-driven
+/// loop of [`super::events`] and the FMUs.
 #[derive(Clone, Debug)]
-struct Ctrl {
+pub struct Ctrl {
     cu: Fm,
     du: [[f64; 2]; 2],
     upd: Fm,
@@ -117,7 +119,9 @@ impl Ctrl {
         Ctrl { cu: Fm::from_m(&cu), du: mat2(&Fm::from_m(&du)), upd: Fm::from_m(&upd), z: vec![0.0; n + 4], tmp: vec![0.0; n] }
     }
 
-    fn new(c: &Canceller) -> Result<Option<Ctrl>> {
+    /// The runtime form of `c` (None for [`Canceller::Bypass`], which has no canceller).
+    /// Filters and internal models are reduced by [`minreal`] first.
+    pub fn new(c: &Canceller) -> Result<Option<Ctrl>> {
         Ok(match c {
             Canceller::Bypass => None,
             Canceller::Forward => Some(Ctrl::build(la::zeros(2, 0), la::eye(2), la::zeros(0, 4))),
@@ -163,13 +167,41 @@ impl Ctrl {
         self.z[..n].copy_from_slice(&self.tmp);
     }
 
-    fn state_len(&self) -> usize {
+    /// u_d for the sample y_d (when y_d does not depend on u_d), without changing the state.
+    #[inline]
+    pub fn output(&self, y: [f64; 2]) -> [f64; 2] {
+        let (u0, dk) = self.affine();
+        let u = mv2(dk, y);
+        [u0[0] + u[0], u0[1] + u[1]]
+    }
+
+    /// Takes the sample y_d: returns u_d and advances the state.
+    #[inline]
+    pub fn sample(&mut self, y: [f64; 2]) -> [f64; 2] {
+        let u = self.output(y);
+        self.update(y, u);
+        u
+    }
+
+    /// Whether every state is finite and below `limit` in magnitude.
+    pub fn bounded(&self, limit: f64) -> bool {
+        self.z[..self.tmp.len()].iter().all(|v| v.abs() < limit)
+    }
+
+    /// Heap bytes held (for memory reports).
+    pub fn heap_bytes(&self) -> usize {
+        8 * (self.cu.data.len() + self.upd.data.len() + self.z.len() + self.tmp.len())
+    }
+
+    /// Number of states the canceller runs (after the reduction).
+    pub fn state_len(&self) -> usize {
         self.tmp.len()
     }
-    fn state(&self) -> Vec<f64> {
+    pub fn state(&self) -> Vec<f64> {
         self.z[..self.tmp.len()].to_vec()
     }
-    fn set_state(&mut self, s: &[f64]) {
+    /// Restores the state written by [`Ctrl::state`] (`s.len()` must be [`Ctrl::state_len`]).
+    pub fn set_state(&mut self, s: &[f64]) {
         let n = self.tmp.len();
         self.z[..n].copy_from_slice(s);
     }

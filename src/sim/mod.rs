@@ -4,14 +4,17 @@
 //!   loop-back u(t - L)) with the received baseband v as a direct input, stepped exactly by
 //!   matrix exponentials over intervals on which the inputs are constant or linear in time; plus
 //!   [`analog::HeldDelay`], the delay line of the held canceller output for any L >= 0.
-//!   Reused by the FMU's co-simulation.
 //! - [`closed`]: the closed loop on top (sampler at n h, canceller, zero-order hold, loop-back),
 //!   its exact one-period map (spectral radius = stability), divergence detection.
+//! - [`events`]: the same loop stepped exactly to arbitrary times with v held, u_d changing at
+//!   arbitrary instants (internal sampling, an external clock, or u_d as an input), the
+//!   continuous derivative and exact snapshots: what the FMUs run.
 //! - [`reference`]: an independent fixed-step RK4 integration of the same loop, for tests and
 //!   as the "straightforward" baseline of the benchmark.
 
 pub mod analog;
 pub mod closed;
+pub mod events;
 pub mod reference;
 
 use crate::linalg::M;

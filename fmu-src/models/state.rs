@@ -1,0 +1,164 @@
+//! Exact serialization of what the models run (fmi3SerializeFMUState): the relay parameters and
+//! the canceller a loop was built from, then its dynamic state. Loading rebuilds the loop with
+//! the same (deterministic) constructor and restores the state, so a deserialized instance
+//! continues bit for bit.
+
+use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
+use crate::linalg::M;
+use crate::lti::{Dss, Ss};
+use crate::plant::RelayParams;
+use crate::sim::closed::{Canceller, Ctrl};
+use crate::sim::events::{EventLoop, EventState};
+
+fn save_m(w: &mut Writer, m: &M) {
+    w.usize(m.nrows());
+    w.usize(m.ncols());
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            w.f64(m[(i, j)]);
+        }
+    }
+}
+
+fn load_m(r: &mut Reader) -> CodecResult<M> {
+    let (rows, cols) = (r.usize()?, r.usize()?);
+    if rows.saturating_mul(cols) > 1 << 20 {
+        return Err("serialized matrix is too large".into());
+    }
+    let mut d = Vec::with_capacity(rows * cols);
+    for _ in 0..rows * cols {
+        d.push(r.f64()?);
+    }
+    Ok(M::from_fn(rows, cols, |i, j| d[i * cols + j]))
+}
+
+fn save_abcd(w: &mut Writer, m: [&M; 4]) {
+    m.into_iter().for_each(|m| save_m(w, m));
+}
+
+fn load_abcd(r: &mut Reader) -> CodecResult<[M; 4]> {
+    Ok([load_m(r)?, load_m(r)?, load_m(r)?, load_m(r)?])
+}
+
+fn save_ss(w: &mut Writer, s: &Ss) {
+    save_abcd(w, [&s.a, &s.b, &s.c, &s.d]);
+}
+
+fn load_ss(r: &mut Reader) -> CodecResult<Ss> {
+    let [a, b, c, d] = load_abcd(r)?;
+    Ss::new(a, b, c, d, "serialized filter").map_err(|e| e.to_string())
+}
+
+fn save_dss(w: &mut Writer, s: &Dss) {
+    save_abcd(w, [&s.a, &s.b, &s.c, &s.d]);
+}
+
+fn load_dss(r: &mut Reader) -> CodecResult<Dss> {
+    let [a, b, c, d] = load_abcd(r)?;
+    Dss::new(a, b, c, d, "serialized canceller").map_err(|e| e.to_string())
+}
+
+fn save_params(w: &mut Writer, p: &RelayParams) {
+    for x in [p.h, p.f, p.r, p.l, p.a1, p.a2] {
+        w.f64(x);
+    }
+    for s in [&p.anti_alias, &p.post, &p.weight] {
+        save_ss(w, s);
+    }
+}
+
+fn load_params(r: &mut Reader) -> CodecResult<RelayParams> {
+    let (h, f, rr, l, a1, a2) = (r.f64()?, r.f64()?, r.f64()?, r.f64()?, r.f64()?, r.f64()?);
+    Ok(RelayParams { h, f, r: rr, l, a1, a2, anti_alias: load_ss(r)?, post: load_ss(r)?, weight: load_ss(r)? })
+}
+
+pub fn save_canceller(w: &mut Writer, c: &Canceller) {
+    match c {
+        Canceller::Bypass => w.u64(0),
+        Canceller::Forward => w.u64(1),
+        Canceller::Filter(k) => {
+            w.u64(2);
+            save_dss(w, k);
+        }
+        Canceller::InternalModel { q, g22 } => {
+            w.u64(3);
+            save_dss(w, q);
+            save_dss(w, g22);
+        }
+    }
+}
+
+pub fn load_canceller(r: &mut Reader) -> CodecResult<Canceller> {
+    Ok(match r.u64()? {
+        0 => Canceller::Bypass,
+        1 => Canceller::Forward,
+        2 => Canceller::Filter(load_dss(r)?),
+        3 => Canceller::InternalModel { q: load_dss(r)?, g22: load_dss(r)? },
+        k => return Err(format!("serialized FMU state is corrupt (canceller kind {k})")),
+    })
+}
+
+/// A canceller in its runtime form with its state.
+pub fn save_ctrl(w: &mut Writer, c: &Canceller, k: &Ctrl) {
+    save_canceller(w, c);
+    w.f64s(&k.state());
+}
+
+pub fn load_ctrl(r: &mut Reader) -> CodecResult<(Canceller, Ctrl)> {
+    let c = load_canceller(r)?;
+    let mut k = Ctrl::new(&c).map_err(|e| e.to_string())?.ok_or("serialized FMU state is corrupt (no canceller)")?;
+    let s = r.f64s()?;
+    if s.len() != k.state_len() {
+        return Err("serialized canceller state has the wrong size".into());
+    }
+    k.set_state(&s);
+    Ok((c, k))
+}
+
+fn save_pair(w: &mut Writer, x: [f64; 2]) {
+    w.f64(x[0]);
+    w.f64(x[1]);
+}
+
+fn load_pair(r: &mut Reader) -> CodecResult<[f64; 2]> {
+    Ok([r.f64()?, r.f64()?])
+}
+
+pub fn save_loop(w: &mut Writer, l: &EventLoop) {
+    save_params(w, &l.params);
+    w.bool(l.canceller.is_some());
+    if let Some(c) = &l.canceller {
+        save_canceller(w, c);
+    }
+    w.f64(l.t0);
+    w.bool(l.clocked);
+    let s = l.snapshot();
+    w.f64s(&s.x);
+    save_pair(w, s.ud);
+    save_pair(w, s.delayed);
+    w.usize(s.pending.len());
+    for (t, u) in &s.pending {
+        w.f64(*t);
+        save_pair(w, *u);
+    }
+    w.f64s(&s.canceller);
+    w.u64(s.k_next);
+    save_pair(w, s.ys);
+}
+
+pub fn load_loop(r: &mut Reader) -> CodecResult<EventLoop> {
+    let p = load_params(r)?;
+    let c = if r.bool()? { Some(load_canceller(r)?) } else { None };
+    let (t0, clocked) = (r.f64()?, r.bool()?);
+    let mut l = EventLoop::new(&p, c, t0, clocked).map_err(|e| e.to_string())?;
+    let x = r.f64s()?;
+    let (ud, delayed) = (load_pair(r)?, load_pair(r)?);
+    let n = r.usize()?;
+    let mut pending = Vec::with_capacity(n.min(1 << 16));
+    for _ in 0..n {
+        pending.push((r.f64()?, load_pair(r)?));
+    }
+    let s = EventState { x, ud, delayed, pending, canceller: r.f64s()?, k_next: r.u64()?, ys: load_pair(r)? };
+    l.restore(&s).map_err(|e| e.to_string())?;
+    Ok(l)
+}
