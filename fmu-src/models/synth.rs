@@ -2,15 +2,16 @@
 //!
 //! `synthesize` calls the design core (`sdrelay::design::design`) and runs its canceller in
 //! internal-model form (Q stable, G22 the sampled model u_d -> y_d), with the verified gamma.
-//! `canceller = ideal` runs Q = I on the exact G22 computed here (perfect cancellation of the
-//! sampled loop-back, u_d[n] = (F v)(n h)), the reference the FMPy tests check exactly.
+//! `canceller = ideal` runs Q = I on the exact sampled G22 (`sim::closed::Canceller::sample_inverse`:
+//! perfect cancellation of the sampled loop-back, u_d[n] = (F v)(n h)), the reference the FMPy
+//! tests check exactly.
 //! Designs are cached per process by the bits of their parameters: instances with the same
 //! parameters share one synthesis.
 
 use crate::error::{Error, Result};
 use crate::fmu::fmi3::store::Store;
 use crate::linalg::{self as la};
-use crate::lti::{Dss, Ss, Tf};
+use crate::lti::{Ss, Tf};
 use crate::plant::{Pulse, RelayParams};
 use crate::sim::closed::Canceller;
 
@@ -108,9 +109,7 @@ pub struct Synthesis {
 /// The canceller for these parameters (see the module comment).
 pub fn synthesize(lp: &LoopParams) -> Result<Synthesis> {
     if lp.ideal {
-        let g22 = g22_exact(&lp.p, lp.n)?;
-        let q = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
-        return Ok(Synthesis { canceller: Canceller::InternalModel { q, g22 }, gamma: f64::NAN, method: "ideal internal model Q = I" });
+        return Ok(Synthesis { canceller: Canceller::sample_inverse(&lp.p)?, gamma: f64::NAN, method: "ideal internal model Q = I" });
     }
     let key = cache_key(lp);
     if let Some((_, c, g)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
@@ -151,68 +150,4 @@ fn cache_key(lp: &LoopParams) -> Vec<u64> {
         }
     }
     k
-}
-
-/// The exact sampled model u_d -> y_d of the loop-back path (v = 0): the analog states that
-/// reach y (F and the delayed copy of P) at the sampling instants, plus a delay line of past
-/// u_d. With L = (qd N + r) h/N the delayed held signal is u_d[n-qd-1] on [n h, n h + r h/N)
-/// and u_d[n-qd] after.
-pub fn g22_exact(p: &RelayParams, n: usize) -> Result<Dss> {
-    let q = p.delay_steps(n)?;
-    let tau = p.h / n as f64;
-    let (qd, r) = (q / n, q % n);
-    let f = &p.anti_alias;
-    let pp = &p.post;
-    let g = la::scale(p.alpha(), &p.a_l());
-    let (nf, np) = (f.order(), pp.order());
-    let ns = nf + np;
-    let mut a_s = la::zeros(ns, ns);
-    let mut b_s = la::zeros(ns, 2);
-    let mut c_s = la::zeros(2, ns);
-    if nf > 0 {
-        la::put(&mut a_s, 0, 0, &f.a);
-        la::put(&mut a_s, 0, nf, &(&f.b * &g * &pp.c));
-        la::put(&mut c_s, 0, 0, &f.c);
-    }
-    la::put(&mut a_s, nf, nf, &pp.a);
-    la::put(&mut b_s, nf, 0, &pp.b);
-    la::put(&mut c_s, 0, nf, &(&f.d * &g * &pp.c));
-    // x[n+1] = phi x[n] + sum over lags of gam_lag u_d[n - lag]
-    let mut terms: Vec<(usize, la::M)> = vec![];
-    let phi;
-    if r > 0 {
-        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, r as f64 * tau)?;
-        let (p2, g2) = la::c2d_zoh(&a_s, &b_s, p.h - r as f64 * tau)?;
-        phi = &p2 * &p1;
-        terms.push((qd + 1, &p2 * &g1));
-        terms.push((qd, g2));
-    } else {
-        let (p1, g1) = la::c2d_zoh(&a_s, &b_s, p.h)?;
-        phi = p1;
-        terms.push((qd, g1));
-    }
-    let depth = terms.iter().map(|t| t.0).max().unwrap_or(0);
-    let nx = ns + 2 * depth;
-    let mut a = la::zeros(nx, nx);
-    let mut b = la::zeros(nx, 2);
-    la::put(&mut a, 0, 0, &phi);
-    for (lag, m) in &terms {
-        if *lag == 0 {
-            let cur = la::block(&b, 0, 0, ns, 2);
-            la::put(&mut b, 0, 0, &(cur + m));
-        } else {
-            let col = ns + 2 * (lag - 1);
-            let cur = la::block(&a, 0, col, ns, 2);
-            la::put(&mut a, 0, col, &(cur + m));
-        }
-    }
-    if depth > 0 {
-        la::put(&mut b, ns, 0, &la::eye(2));
-        for j in 2..=depth {
-            la::put(&mut a, ns + 2 * (j - 1), ns + 2 * (j - 2), &la::eye(2));
-        }
-    }
-    let mut c = la::zeros(2, nx);
-    la::put(&mut c, 0, 0, &c_s);
-    Ok(Dss { a, b, c, d: la::zeros(2, 2) })
 }

@@ -89,8 +89,9 @@ pub struct AnalogRelay {
     cu: Fm,
     du: Fm,
     cud: Fm,
-    /// [A B] for the derivative
-    ab: Fm,
+    /// A and B for the derivative
+    a_fm: Fm,
+    b_fm: Fm,
     cache: Vec<Arc<StepMats>>,
 }
 
@@ -134,7 +135,7 @@ impl AnalogRelay {
         la::put(&mut cu, 0, op, &pp.c);
         let mut cud = la::zeros(2, n);
         la::put(&mut cud, 0, opd, &pp.c);
-        let ab = Fm::from_m(&la::hcat(&[&a, &b]));
+        let (a_fm, b_fm) = (Fm::from_m(&a), Fm::from_m(&b));
         Ok(AnalogRelay {
             nf,
             np,
@@ -147,7 +148,8 @@ impl AnalogRelay {
             cu: Fm::from_m(&cu),
             du: Fm::from_m(&pp.d),
             cud: Fm::from_m(&cud),
-            ab,
+            a_fm,
+            b_fm,
             cache: Vec::new(),
         })
     }
@@ -165,11 +167,9 @@ impl AnalogRelay {
     /// The continuous derivative dx/dt = A x + B [v; u_now; u_del] (v at this instant; the
     /// slope of `inp` plays no role). `dx` must have length `n_states()`.
     pub fn derivative(&self, x: &[f64], inp: &AnalogInput, dx: &mut [f64]) {
-        let mut z = Vec::with_capacity(x.len() + 6);
-        z.extend_from_slice(x);
-        z.extend_from_slice(&[inp.v[0], inp.v[1], inp.u_now[0], inp.u_now[1], inp.u_del[0], inp.u_del[1]]);
         dx.iter_mut().for_each(|d| *d = 0.0);
-        self.ab.mul_add(&z, dx);
+        self.a_fm.mul_add(x, dx);
+        self.b_fm.mul_add(&[inp.v[0], inp.v[1], inp.u_now[0], inp.u_now[1], inp.u_del[0], inp.u_del[1]], dx);
     }
 
     /// Heap bytes of the cached step matrices (for memory reports).
