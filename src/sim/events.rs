@@ -117,6 +117,9 @@ impl EventLoop {
         if !(params.h.is_finite() && params.h > 0.0) {
             return Err(Error::param("h", format!("must be finite and > 0, got {}", params.h)));
         }
+        if !(params.l.is_finite() && params.l >= 0.0) {
+            return Err(Error::param("L", format!("must be finite and >= 0, got {}", params.l)));
+        }
         let n = analog.n_states();
         let scale = if ctrl.is_some() { params.h } else { 1.0 + params.l };
         Ok(EventLoop {
@@ -137,10 +140,6 @@ impl EventLoop {
         })
     }
 
-    /// The analog part (orders, outputs).
-    pub fn analog(&self) -> &AnalogRelay {
-        &self.analog
-    }
     /// Number of states the canceller runs (0 without one).
     pub fn canceller_order(&self) -> usize {
         self.ctrl.as_ref().map_or(0, |c| c.state_len())
@@ -178,8 +177,7 @@ impl EventLoop {
         self.analog.derivative(&self.x, &self.input(v), dx);
     }
 
-    /// The event tolerance at time t.
-    pub fn tol(&self, t: f64) -> f64 {
+    fn tol(&self, t: f64) -> f64 {
         event_tolerance(self.scale, t)
     }
 
@@ -197,11 +195,6 @@ impl EventLoop {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         }
-    }
-
-    /// Whether an internal sampling instant is due at t.
-    pub fn sample_due(&self, t: f64) -> bool {
-        self.sample_time().is_some_and(|ts| ts <= t + self.tol(t))
     }
 
     /// The sample y_d and the canceller output u_d that a sample now with input v would give.
@@ -285,7 +278,7 @@ impl EventLoop {
     }
 
     /// An error naming the first analog state beyond [`OVERFLOW_LIMIT`] (or not finite).
-    pub fn check_bounded(&self, t: f64) -> Result<()> {
+    fn check_bounded(&self, t: f64) -> Result<()> {
         if let Some(k) = self.x.iter().position(|v| !(v.abs() < OVERFLOW_LIMIT)) {
             return Err(Error::numerical(format!(
                 "the loop diverged at t = {t}: analog state {k} = {:e}; the closed loop is unstable for these parameters",
