@@ -6,7 +6,7 @@ use fmi::fmi3::{CoSimulation, Common, Fmi3Error, GetSet};
 use fmi::traits::{FmiEventHandler, FmiImport};
 use fmi::EventFlags;
 use sdrelay::fmu::fmi3::store::Store;
-use sdrelay::fmu::models::engine::{Analog, Delay, Loop};
+use sdrelay::sim::events::EventLoop;
 use sdrelay::fmu::models::relay_station::VRS;
 use sdrelay::fmu::models::specs::relay_station as rs;
 use sdrelay::fmu::models::synth::{read_params, synthesize};
@@ -82,12 +82,12 @@ fn cs_designed_canceller_matches_the_exact_engine_and_design_core() {
     let store = Store::new(&rs::SPEC);
     let lp = read_params(&store, &VRS.params).unwrap();
     let syn = synthesize(&lp).unwrap();
-    let mut l = Loop::new(Analog::new(&lp.p).unwrap(), Delay::new(lp.p.l), Some(syn.canceller), lp.p.h, 0.0, false);
+    let mut l = EventLoop::new(&lp.p, Some(syn.canceller), 0.0, false).unwrap();
     let mut u = vec![];
     for (k, vk) in v.iter().enumerate() {
         let t = k as f64 * DT;
         l.advance(t, t + DT, *vk).unwrap();
-        u.push(l.analog.u(&l.x));
+        u.push(l.u());
     }
     let d = max_diff(&tr.u, &u);
     assert!(d <= 1e-12 * max_abs(&u).max(1.0), "rust-fmi CS vs engine: {d:e}");
@@ -102,7 +102,8 @@ fn cs_designed_canceller_matches_the_exact_engine_and_design_core() {
     assert!(design.closed_loop_hinf <= design.gamma * (1.0 + opts.tol) && design.spectral_radius < 1.0);
     let mut order = [0i32];
     f.get_int32(&[fmu.vr("canceller_order")], &mut order).unwrap();
-    assert_eq!(order[0] as usize, design.internal_model.q.order() + design.internal_model.g22.order());
+    // the FMU runs the library's canceller (minimal realisation of Q and G22)
+    assert_eq!(order[0] as usize, l.canceller_order());
 }
 
 /// Model Exchange through rust-fmi (RK4 between the FMU's time events) follows Co-Simulation.

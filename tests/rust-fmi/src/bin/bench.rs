@@ -6,7 +6,7 @@
 
 use fmi::fmi3::{Common, GetSet};
 use sdrelay::fmu::fmi3::store::Store;
-use sdrelay::fmu::models::engine::{Analog, Delay, Loop};
+use sdrelay::sim::events::EventLoop;
 use sdrelay::fmu::models::relay_station::VRS;
 use sdrelay::fmu::models::specs::relay_station as rs;
 use sdrelay::fmu::models::synth::{read_params, synthesize};
@@ -36,13 +36,13 @@ fn main() {
     let store = Store::new(&rs::SPEC);
     let lp = read_params(&store, &VRS.params).unwrap();
     let syn = synthesize(&lp).unwrap();
-    let mut l = Loop::new(Analog::new(&lp.p).unwrap(), Delay::new(lp.p.l), Some(syn.canceller), lp.p.h, 0.0, false);
+    let mut l = EventLoop::new(&lp.p, Some(syn.canceller), 0.0, false).unwrap();
     let mut u_eng = Vec::with_capacity(steps);
     let t1 = Instant::now();
     for (k, vk) in v.iter().enumerate() {
         let t = k as f64 * dt;
         l.advance(t, t + dt, *vk).unwrap();
-        u_eng.push(l.analog.u(&l.x));
+        u_eng.push(l.u());
     }
     let t_eng = t1.elapsed().as_secs_f64();
     let d = max_diff(&u_fmi, &u_eng);
