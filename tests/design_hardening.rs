@@ -252,6 +252,21 @@ fn numerical_edge_cases_give_verified_gamma_or_clear_error() {
     check(&base, &DesignOptions { n: 64, ..o.clone() }, Verified, "N = 64", lim);
 }
 
+/// MODEL.md 2: the optimal gamma does not depend on alpha, up to alpha = 1e10. (Before the
+/// Youla plant dropped the loop-back-only states, alpha = 1e7 gave gamma = 26.8 and 1e8-1e9
+/// gave 65601: a known issue found by the hardening tests, fixed on main.)
+#[test]
+fn gamma_does_not_depend_on_alpha_up_to_1e10() {
+    let p = RelayParams::preset(Pulse::Square);
+    let d0 = design(&p, &DesignOptions { fine_n: 0, ..Default::default() }).unwrap();
+    for alpha in [1e7, 1e8, 1e9, 1e10] {
+        let mut q = p.clone();
+        q.a2 = alpha / (q.a1 * q.r);
+        let d = design(&q, &DesignOptions { fine_n: 0, ..Default::default() }).unwrap_or_else(|e| panic!("alpha = {alpha:e}: {e}"));
+        assert!((d.gamma - d0.gamma).abs() <= 1e-4 * d0.gamma, "alpha = {alpha:e}: gamma {} vs {}", d.gamma, d0.gamma);
+    }
+}
+
 /// N = 256 takes 15-30 s: run by scripts/long-checks.sh (cargo test -- --ignored).
 #[test]
 #[ignore]

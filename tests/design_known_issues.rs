@@ -5,7 +5,8 @@
 //! In each case the design stays honest (the gamma it returns is verified: the controller does
 //! reach it), but the gamma is far from optimal and `gamma_infeasible` claims infeasibility at
 //! levels that another controller provably reaches: the gamma iteration takes a numerically
-//! rejected candidate for an infeasible level.
+//! rejected candidate for an infeasible level. (A third, gamma growing with alpha above 1e6, was
+//! fixed on main by the reduced Youla plant; it is a normal test in tests/design_hardening.rs.)
 
 use sdrelay::design::{design, regularized, DesignOptions};
 use sdrelay::hinf::hinf_norm;
@@ -24,9 +25,9 @@ fn youla_norm(p: &RelayParams, eps: f64, q: &sdrelay::lti::Dss) -> f64 {
     hinf_norm(&regularized(&plant, eps).close_loop(q).unwrap(), 0).unwrap().upper
 }
 
-/// eps = 1e-8 gives gamma = 0.544 (eps = 1e-5: 0.2745) and gamma_infeasible ~ 0.544, although
-/// the eps = 1e-5 controller reaches 0.2745 on the eps = 1e-8 problem; eps = 1e-9 gives
-/// "no verified controller found up to gamma = 1.05e6".
+/// eps = 1e-8 gives gamma = 2.1876 with gamma_infeasible = 2.1876 (eps = 1e-5 to 1e-6: 0.2745;
+/// 1e-7: 0.2755), although the eps = 1e-5 controller reaches 0.2745 on the eps = 1e-8 problem;
+/// eps = 1e-9 gives "no verified controller found up to gamma = 1.05e6".
 #[test]
 #[ignore = "known issue (reported): gamma is not flat in eps below 1e-7"]
 fn gamma_is_flat_in_eps_down_to_1e_9() {
@@ -38,22 +39,6 @@ fn gamma_is_flat_in_eps_down_to_1e_9() {
         let d = design(&p, &DesignOptions { eps, ..opts() }).unwrap_or_else(|e| panic!("eps = {eps}: {e}"));
         assert!(d.gamma_infeasible <= reached, "eps = {eps}: claims infeasible below {} but {reached} is reached", d.gamma_infeasible);
         assert!((d.gamma - d5.gamma).abs() <= 1e-3 * d5.gamma, "eps = {eps}: gamma {} vs {}", d.gamma, d5.gamma);
-    }
-}
-
-/// MODEL.md 2: the optimal gamma does not depend on alpha. alpha = 1e7 gives gamma = 26.8,
-/// alpha = 1e8 and 1e9 give 65601, alpha = 1e10 "no verified controller" (alpha = 1e6: 0.2745,
-/// right). The preset's Q gives the same T_zw for every alpha, so 0.2745 is reachable.
-#[test]
-#[ignore = "known issue (reported): gamma grows with alpha above 1e6"]
-fn gamma_does_not_depend_on_alpha_up_to_1e10() {
-    let p = RelayParams::preset(Pulse::Square);
-    let d0 = design(&p, &opts()).unwrap();
-    for alpha in [1e7, 1e8, 1e9, 1e10] {
-        let mut q = p.clone();
-        q.a2 = alpha / (q.a1 * q.r);
-        let d = design(&q, &opts()).unwrap_or_else(|e| panic!("alpha = {alpha:e}: {e}"));
-        assert!((d.gamma - d0.gamma).abs() <= 1e-4 * d0.gamma, "alpha = {alpha:e}: gamma {} vs {}", d.gamma, d0.gamma);
     }
 }
 
