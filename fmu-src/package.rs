@@ -150,6 +150,43 @@ fn write_fmu(path: &Path, entries: &[(String, &[u8])]) -> Result<(), String> {
     Ok(())
 }
 
+/// The civil date of a Unix time, as xs:dateTime in UTC (H. Hinnant's days-to-civil algorithm).
+fn utc_date_time(secs: i64) -> String {
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+/// generationDateAndTime, reproducible: SOURCE_DATE_EPOCH when set, else the date of the commit
+/// of the source tree this executable was built from (`git log -1 --format=%ct`), else a fixed
+/// date (a source tree without git). Read when packing, not by build.rs, so that a commit does
+/// not make cargo rebuild the library.
+pub fn generation_date_and_time() -> String {
+    let commit = || {
+        let out = std::process::Command::new("git").args(["-C", env!("CARGO_MANIFEST_DIR"), "log", "-1", "--format=%ct"]).output().ok()?;
+        out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    };
+    let secs = std::env::var("SOURCE_DATE_EPOCH").ok().or_else(commit).and_then(|s| s.trim().parse::<i64>().ok());
+    secs.map_or_else(|| "2026-01-01T00:00:00Z".to_string(), utc_date_time)
+}
+
+/// A modelDescription (2.0 or 3.0) with generationDateAndTime after its generationTool
+/// attribute (build.rs checks that every source has one).
+pub fn with_generation_date(xml: &str, date: &str) -> String {
+    let key = "generationTool=\"";
+    let Some(at) = xml.find(key) else { return xml.to_string() };
+    let end = at + key.len() + xml[at + key.len()..].find('"').map_or(0, |e| e + 1);
+    format!("{}\n  generationDateAndTime=\"{date}\"{}", &xml[..end], &xml[end..])
+}
+
 fn read_lib(so: &Path) -> Result<Vec<u8>, String> {
     std::fs::read(so).map_err(|e| format!("cannot read the shared library {}: {e}", so.display()))
 }
@@ -158,6 +195,7 @@ fn read_lib(so: &Path) -> Result<Vec<u8>, String> {
 /// `out_dir/fmi2` with the binary `so2`; returns the paths written.
 pub fn build_all(so3: &Path, so2: &Path, out_dir: &Path) -> Result<Vec<PathBuf>, String> {
     let (lib3, lib2) = (read_lib(so3)?, read_lib(so2)?);
+    let date = generation_date_and_time();
     let dir2 = out_dir.join("fmi2");
     std::fs::create_dir_all(&dir2).map_err(|e| format!("{}: {e}", dir2.display()))?;
     let mut written = vec![];
@@ -168,7 +206,7 @@ pub fn build_all(so3: &Path, so2: &Path, out_dir: &Path) -> Result<Vec<PathBuf>,
         write_fmu(
             &path,
             &[
-                ("modelDescription.xml".into(), spec.xml.as_bytes()),
+                ("modelDescription.xml".into(), with_generation_date(spec.xml, &date).as_bytes()),
                 ("terminalsAndIcons/terminalsAndIcons.xml".into(), spec.terminals_xml.as_bytes()),
                 (format!("binaries/x86_64-linux/{id}.so"), &lib3),
                 ("documentation/index.html".into(), doc.as_bytes()),
@@ -181,7 +219,7 @@ pub fn build_all(so3: &Path, so2: &Path, out_dir: &Path) -> Result<Vec<PathBuf>,
             write_fmu(
                 &path,
                 &[
-                    ("modelDescription.xml".into(), xml2.as_bytes()),
+                    ("modelDescription.xml".into(), with_generation_date(xml2, &date).as_bytes()),
                     (format!("binaries/linux64/{id}.so"), &lib2),
                     ("documentation/index.html".into(), doc.as_bytes()),
                 ],
