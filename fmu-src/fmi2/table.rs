@@ -4,6 +4,8 @@
 //! Co-Simulation). The states StepInProgress, StepFailed and StepCanceled never occur here:
 //! fmi2DoStep computes synchronously and returns fmi2OK or fmi2Error.
 
+use crate::fmu::c_abi::{find_rule, r};
+pub use crate::fmu::c_abi::{Rule, BOTH, CS, ME};
 use std::fmt;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -60,21 +62,6 @@ pub const TERM: u16 = 32;
 pub const ERR: u16 = 64;
 pub const ANY: u16 = INST | INIT | EVENT | CONT | STEP | TERM | ERR;
 
-/// Which interface types provide a function.
-pub const ME: u8 = 1;
-pub const CS: u8 = 2;
-pub const BOTH: u8 = ME | CS;
-
-pub struct Rule {
-    pub name: &'static str,
-    pub states: u16,
-    pub ifaces: u8,
-}
-
-const fn r(name: &'static str, states: u16, ifaces: u8) -> Rule {
-    Rule { name, states, ifaces }
-}
-
 const GET: u16 = INIT | EVENT | CONT | STEP | TERM | ERR;
 
 /// Every function of fmi2Functions.h except fmi2GetTypesPlatform, fmi2GetVersion and
@@ -125,5 +112,5 @@ pub static RULES: &[Rule] = &[
 ];
 
 pub fn rule(name: &str) -> &'static Rule {
-    RULES.iter().find(|r| r.name == name).unwrap_or_else(|| panic!("no rule for {name}"))
+    find_rule(RULES, name)
 }

@@ -1,137 +1,56 @@
-//! The C ABI: every function declared in the standard's `fmi3Functions.h`, exported unprefixed
-//! when the library is built with the `fmi3-exports` feature (the FMI 3.0 binary,
+//! The C ABI of FMI 3.0: every function declared in the standard's `fmi3Functions.h`, exported
+//! unprefixed when the library is built with the `fmi3-exports` feature (the FMI 3.0 binary,
 //! fmu-src/binaries/fmi3; without it they are plain Rust functions, as the tests call them).
-//! Each entry point checks the instance pointer, catches panics (a panic becomes fmi3Fatal and a
-//! log message, never an unwind into the importer), checks the call against the state table and
-//! its arguments, and logs the reason of every non-OK status through the logger callback.
+//! Each entry point goes through `c_abi::call` (instance check, panic to fmi3Fatal and a log
+//! message, never an unwind into the importer; the state table `table.rs`), converts its C
+//! arguments and runs the instance core (`instance.rs`); what is FMI 3.0's own (Clocks, the
+//! clock protocol, Configuration Mode, adjoint derivatives, variable dependencies) is here.
 
 #![allow(non_snake_case, clippy::missing_safety_doc, clippy::too_many_arguments)]
 
-use super::instance::{err, CallResult, Fail, Instance, LogCallback, Logger, Snapshot, Status, ERROR, FATAL, INSTANCE_MAGIC, OK, STATE_MAGIC};
-use super::spec::{Causality, Ty};
+use super::instance::{err, time_tol, CallResult, Instance, LogCallback, Logger, Status, ERROR, FATAL, INSTANCE_MAGIC, OK};
+use super::spec::{Causality, ModelSpec, Ty, VarInfo};
 use super::table::{self, Iface, Mode, Rule};
+use crate::fmu::c_abi::{self, cstr, out, rule, slice, slice_mut, Handle};
 use std::ffi::{c_char, c_void, CStr};
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::OnceLock;
 
 pub type Instance_ = *mut c_void;
 pub type FmuState = *mut c_void;
 pub type ValueReference = u32;
 
-macro_rules! rule {
-    ($n:literal) => {{
-        static R: OnceLock<&'static Rule> = OnceLock::new();
-        *R.get_or_init(|| table::rule($n))
-    }};
+/// An fmi3Instance is the instance core itself: its modes are the FMI 3.0 states.
+impl Handle for Instance {
+    const MAGIC: u64 = INSTANCE_MAGIC;
+    const FREE_INSTANCE: &'static str = "fmi3FreeInstance";
+    const STATE_ARG: &'static str = "FMUState";
+    const STATE_SIZE_FN: &'static str = "fmi3SerializedFMUStateSize";
+    fn magic(&mut self) -> &mut u64 {
+        &mut self.magic
+    }
+    fn core(&self) -> &Instance {
+        self
+    }
+    fn core_mut(&mut self) -> &mut Instance {
+        self
+    }
+    fn state_bit(&self) -> u16 {
+        self.mode.bit()
+    }
+    fn state_name(&self) -> String {
+        self.mode.to_string()
+    }
+    fn is_fatal(&self) -> bool {
+        self.mode == Mode::Fatal
+    }
+    /// FMI 3.0.2, 2.3.1: an fmi3Error moves the instance to Terminated
+    fn failed(&mut self, status: Status) {
+        self.mode = if status >= FATAL { Mode::Fatal } else { Mode::Terminated };
+    }
 }
 
-/// The instance behind a handle, or None for NULL or a pointer that is not a live instance of
-/// this library (checked by a magic number).
-unsafe fn instance<'a>(p: Instance_) -> Option<&'a mut Instance> {
-    if p.is_null() || !(p as usize).is_multiple_of(std::mem::align_of::<Instance>()) {
-        return None;
-    }
-    let i = &mut *(p as *mut Instance);
-    if i.magic != INSTANCE_MAGIC {
-        return None;
-    }
-    Some(i)
-}
-
-fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = e.downcast_ref::<&str>() {
-        s.to_string()
-    } else if let Some(s) = e.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "unknown panic".into()
-    }
-}
-
-/// The common shape of every entry point with an instance.
 unsafe fn call(p: Instance_, rule: &'static Rule, f: impl FnOnce(&mut Instance) -> CallResult<Status>) -> Status {
-    let Some(inst) = instance(p) else {
-        return ERROR;
-    };
-    let r = catch_unwind(AssertUnwindSafe(|| -> CallResult<Status> {
-        if let Err(fail) = inst.check(rule) {
-            // an illegal call leaves the state untouched: report it and return
-            inst.log(fail.status, "logStatusError", &fail.msg);
-            return Ok(fail.status);
-        }
-        f(inst)
-    }));
-    match r {
-        Ok(Ok(s)) => s,
-        Ok(Err(Fail { status, msg })) => {
-            let cat = if status >= FATAL { "logStatusFatal" } else { "logStatusError" };
-            inst.log(status, cat, &msg);
-            if status >= FATAL {
-                inst.mode = Mode::Fatal;
-            } else if status >= ERROR && inst.mode != Mode::Fatal {
-                // FMI 3.0, 2.3.1: an fmi3Error moves the instance to Terminated
-                inst.mode = Mode::Terminated;
-            }
-            status
-        }
-        Err(e) => {
-            inst.mode = Mode::Fatal;
-            let msg = format!("{}: internal error (panic: {}); the instance is unusable", rule.name, panic_message(&*e));
-            inst.log(FATAL, "logStatusFatal", &msg);
-            FATAL
-        }
-    }
-}
-
-unsafe fn slice<'a, T>(p: *const T, n: usize, what: &str) -> CallResult<&'a [T]> {
-    if n == 0 {
-        return Ok(&[]);
-    }
-    if p.is_null() {
-        return err(format!("argument {what} is NULL but its length is {n}"));
-    }
-    Ok(std::slice::from_raw_parts(p, n))
-}
-
-unsafe fn slice_mut<'a, T>(p: *mut T, n: usize, what: &str) -> CallResult<&'a mut [T]> {
-    if n == 0 {
-        return Ok(&mut []);
-    }
-    if p.is_null() {
-        return err(format!("argument {what} is NULL but its length is {n}"));
-    }
-    Ok(std::slice::from_raw_parts_mut(p, n))
-}
-
-unsafe fn out<'a, T>(p: *mut T, what: &str) -> CallResult<&'a mut T> {
-    if p.is_null() {
-        return err(format!("argument {what} must not be NULL"));
-    }
-    Ok(&mut *p)
-}
-
-unsafe fn cstr(p: *const c_char) -> Option<String> {
-    if p.is_null() {
-        None
-    } else {
-        Some(CStr::from_ptr(p).to_string_lossy().into_owned())
-    }
-}
-
-fn time_tol(t: f64) -> f64 {
-    1e-9 * (1.0 + t.abs())
-}
-
-/// Refuses a call that breaks the standard's rules for the importer (a clock activated twice,
-/// off its grid or after a skipped activation, a time past stopTime, a function the capability
-/// flags exclude): fmi3Error with the message, and the instance exactly as before the call,
-/// state-machine state included, as for a call in the wrong state. FMI 3.0.2, 2.2.4 asks for
-/// fmi3Error; the standard's ways on from there (fmi3SetFMUState to an earlier state,
-/// fmi3Reset) work, and so does an importer that simply carries on correctly: nothing of the
-/// refused call remains.
-fn refuse(inst: &Instance, msg: String) -> CallResult<Status> {
-    inst.log_error(&msg);
-    Ok(ERROR)
+    c_abi::call(p, rule, f)
 }
 
 /// Tolerance of a clock activation against its grid t0 + k T.
@@ -152,29 +71,7 @@ pub extern "C" fn fmi3GetVersion() -> *const c_char {
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SetDebugLogging(instance: Instance_, loggingOn: u8, nCategories: usize, categories: *const *const c_char) -> Status {
     call(instance, rule!("fmi3SetDebugLogging"), |inst| {
-        let on = loggingOn != 0;
-        let cats = slice(categories, nCategories, "categories")?;
-        if cats.is_empty() {
-            inst.log.enabled.iter_mut().for_each(|e| *e = on);
-            return Ok(OK);
-        }
-        let mut idx = vec![];
-        for &c in cats {
-            let Some(name) = cstr(c) else {
-                return err("fmi3SetDebugLogging: a category is NULL");
-            };
-            match inst.spec.category_index(&name) {
-                Some(i) => idx.push(i),
-                None => {
-                    let known: Vec<&str> = inst.spec.log_categories.iter().map(|c| c.0).collect();
-                    return err(format!("fmi3SetDebugLogging: unknown log category `{name}`; the categories are {known:?}"));
-                }
-            }
-        }
-        for i in idx {
-            inst.log.enabled[i] = on;
-        }
-        Ok(OK)
+        c_abi::set_debug_logging(inst, "fmi3SetDebugLogging", loggingOn != 0, nCategories, categories)
     })
 }
 
@@ -188,27 +85,16 @@ unsafe fn instantiate(
     loggingOn: u8,
     env: *mut c_void,
     logMessage: LogCallback,
-    extra: impl FnOnce(&'static super::spec::ModelSpec) -> Result<(bool, bool), String>,
+    extra: impl FnOnce(&'static ModelSpec) -> Result<(bool, bool), String>,
 ) -> Instance_ {
     let r = catch_unwind(AssertUnwindSafe(|| {
-        let name = cstr(instanceName).unwrap_or_default();
-        let fail = |msg: String| -> Instance_ {
-            let l = Logger { callback: logMessage, fmi2_callback: None, env, enabled: vec![] };
-            l.emit(if name.is_empty() { "?" } else { &name }, ERROR, "logStatusError", &msg);
-            std::ptr::null_mut()
+        let logger = Logger { callback: logMessage, fmi2_callback: None, env, enabled: vec![] };
+        let Some((name, spec, factory)) =
+            c_abi::instantiation(&logger, "fmi3Instantiate", instanceName, instantiationToken, "instantiationToken", false)
+        else {
+            return std::ptr::null_mut();
         };
-        if instanceName.is_null() || name.trim().is_empty() {
-            return fail("fmi3Instantiate: instanceName must be a non-empty string".into());
-        }
-        let Some(token) = cstr(instantiationToken) else {
-            return fail("fmi3Instantiate: instantiationToken must not be NULL".into());
-        };
-        let Some((spec, factory)) = crate::fmu::models::lookup(&token) else {
-            return fail(format!(
-                "fmi3Instantiate: unknown instantiationToken `{token}`: the modelDescription.xml does not belong to this binary (known: {:?})",
-                crate::fmu::models::known_tokens()
-            ));
-        };
+        let fail = |msg: String| c_abi::instantiation_failed(&logger, &name, msg);
         let ok_iface = match iface {
             Iface::ModelExchange => spec.model_exchange,
             Iface::CoSimulation => spec.co_simulation,
@@ -300,12 +186,7 @@ pub unsafe extern "C" fn fmi3InstantiateScheduledExecution(
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3FreeInstance(instance: Instance_) {
-    if let Some(inst) = self::instance(instance) {
-        let _ = catch_unwind(AssertUnwindSafe(|| {
-            inst.magic = 0;
-            drop(Box::from_raw(inst as *mut Instance));
-        }));
-    }
+    c_abi::free_handle::<Instance>(instance)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -321,20 +202,8 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
     stopTime: f64,
 ) -> Status {
     call(instance, rule!("fmi3EnterInitializationMode"), |inst| {
-        if !startTime.is_finite() {
-            return err(format!("fmi3EnterInitializationMode: startTime = {startTime} must be finite"));
-        }
-        if stopTimeDefined != 0 && !(stopTime >= startTime) {
-            return err(format!("fmi3EnterInitializationMode: stopTime = {stopTime} must be >= startTime = {startTime}"));
-        }
-        inst.start_time = startTime;
-        inst.time = startTime;
-        inst.stop_time = if stopTimeDefined != 0 { Some(stopTime) } else { None };
-        inst.ticks.iter_mut().for_each(|k| *k = 0);
-        inst.ticked.iter_mut().for_each(|t| *t = false);
-        inst.mode = Mode::Initialization;
-        inst.prepared = false;
-        inst.dirty = true;
+        inst.set_experiment("fmi3EnterInitializationMode", startTime, (stopTimeDefined != 0).then_some(stopTime))?;
+        inst.enter_initialization();
         Ok(OK)
     })
 }
@@ -342,10 +211,7 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3ExitInitializationMode(instance: Instance_) -> Status {
     call(instance, rule!("fmi3ExitInitializationMode"), |inst| {
-        if !inst.prepared {
-            inst.prepare()?;
-        }
-        inst.refresh()?;
+        inst.exit_initialization()?;
         inst.mode = match inst.iface {
             Iface::ModelExchange => Mode::Event,
             Iface::CoSimulation if inst.event_mode_used => Mode::Event,
@@ -363,7 +229,7 @@ pub unsafe extern "C" fn fmi3EnterEventMode(instance: Instance_) -> Status {
             return err("fmi3EnterEventMode: the instance was created with eventModeUsed = false");
         }
         if let Some(m) = inst.past_stop_time("fmi3EnterEventMode") {
-            return refuse(inst, m);
+            return inst.refuse(m);
         }
         inst.ticked.iter_mut().for_each(|t| *t = false);
         inst.mode = Mode::Event;
@@ -390,153 +256,58 @@ pub unsafe extern "C" fn fmi3Reset(instance: Instance_) -> Status {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Getting and setting variable values
+// Getting and setting variable values: one getter and one setter per type, through the core's
+// checked access (`Instance::get_values`, `Instance::set_values`)
 
-macro_rules! getter {
-    ($fname:ident, $lit:literal, $ty:ident, $cty:ty, $conv:expr) => {
+macro_rules! accessors {
+    ($($get:ident, $set:ident: $ty:ident as $cty:ty, from $from:expr, to $to:expr;)*) => {$(
         #[cfg_attr(feature = "fmi3-exports", no_mangle)]
-        pub unsafe extern "C" fn $fname(
-            instance: Instance_,
-            valueReferences: *const ValueReference,
-            nValueReferences: usize,
-            values: *mut $cty,
-            nValues: usize,
-        ) -> Status {
-            call(instance, rule!($lit), |inst| {
-                if let Some(m) = inst.past_stop_time($lit) {
-                    return refuse(inst, m);
-                }
-                let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-                let vals = slice_mut(values, nValues, "values")?;
-                let conv: fn(f64) -> $cty = $conv;
-                inst.get_values(Ty::$ty, $lit, vrs, nValues, |k, x| vals[k] = conv(x))?;
-                Ok(OK)
-            })
+        pub unsafe extern "C" fn $get(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *mut $cty, nValues: usize) -> Status {
+            let vrs = (valueReferences, nValueReferences, "valueReferences");
+            call(instance, rule!(stringify!($get)), |inst| c_abi::get_values(inst, Ty::$ty, stringify!($get), vrs, (values, nValues, "values"), $from))
         }
-    };
+
+        #[cfg_attr(feature = "fmi3-exports", no_mangle)]
+        pub unsafe extern "C" fn $set(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *const $cty, nValues: usize) -> Status {
+            let vrs = (valueReferences, nValueReferences, "valueReferences");
+            call(instance, rule!(stringify!($set)), |inst| c_abi::set_values(inst, Ty::$ty, stringify!($set), vrs, (values, nValues, "values"), $to))
+        }
+    )*};
 }
 
-macro_rules! setter {
-    ($fname:ident, $lit:literal, $ty:ident, $cty:ty, $conv:expr) => {
-        #[cfg_attr(feature = "fmi3-exports", no_mangle)]
-        pub unsafe extern "C" fn $fname(
-            instance: Instance_,
-            valueReferences: *const ValueReference,
-            nValueReferences: usize,
-            values: *const $cty,
-            nValues: usize,
-        ) -> Status {
-            call(instance, rule!($lit), |inst| {
-                let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-                let vals = slice(values, nValues, "values")?;
-                let conv: fn($cty) -> f64 = $conv;
-                inst.set_values(Ty::$ty, $lit, vrs, nValues, |k| conv(vals[k]))?;
-                Ok(OK)
-            })
-        }
-    };
+accessors! {
+    fmi3GetFloat32, fmi3SetFloat32: Float32 as f32, from |x| x as f32, to |x| x as f64;
+    fmi3GetFloat64, fmi3SetFloat64: Float64 as f64, from |x| x, to |x| x;
+    fmi3GetInt8, fmi3SetInt8: Int8 as i8, from |x| x as i8, to |x| x as f64;
+    fmi3GetUInt8, fmi3SetUInt8: UInt8 as u8, from |x| x as u8, to |x| x as f64;
+    fmi3GetInt16, fmi3SetInt16: Int16 as i16, from |x| x as i16, to |x| x as f64;
+    fmi3GetUInt16, fmi3SetUInt16: UInt16 as u16, from |x| x as u16, to |x| x as f64;
+    fmi3GetInt32, fmi3SetInt32: Int32 as i32, from |x| x as i32, to |x| x as f64;
+    fmi3GetUInt32, fmi3SetUInt32: UInt32 as u32, from |x| x as u32, to |x| x as f64;
+    fmi3GetInt64, fmi3SetInt64: Int64 as i64, from |x| x as i64, to |x| x as f64;
+    fmi3GetUInt64, fmi3SetUInt64: UInt64 as u64, from |x| x as u64, to |x| x as f64;
+    fmi3GetBoolean, fmi3SetBoolean: Boolean as u8, from |x| (x != 0.0) as u8, to |x| (x != 0) as u8 as f64;
 }
-
-getter!(fmi3GetFloat32, "fmi3GetFloat32", Float32, f32, |x| x as f32);
-getter!(fmi3GetFloat64, "fmi3GetFloat64", Float64, f64, |x| x);
-getter!(fmi3GetInt8, "fmi3GetInt8", Int8, i8, |x| x as i8);
-getter!(fmi3GetUInt8, "fmi3GetUInt8", UInt8, u8, |x| x as u8);
-getter!(fmi3GetInt16, "fmi3GetInt16", Int16, i16, |x| x as i16);
-getter!(fmi3GetUInt16, "fmi3GetUInt16", UInt16, u16, |x| x as u16);
-getter!(fmi3GetInt32, "fmi3GetInt32", Int32, i32, |x| x as i32);
-getter!(fmi3GetUInt32, "fmi3GetUInt32", UInt32, u32, |x| x as u32);
-getter!(fmi3GetInt64, "fmi3GetInt64", Int64, i64, |x| x as i64);
-getter!(fmi3GetUInt64, "fmi3GetUInt64", UInt64, u64, |x| x as u64);
-getter!(fmi3GetBoolean, "fmi3GetBoolean", Boolean, u8, |x| (x != 0.0) as u8);
-setter!(fmi3SetFloat32, "fmi3SetFloat32", Float32, f32, |x| x as f64);
-setter!(fmi3SetFloat64, "fmi3SetFloat64", Float64, f64, |x| x);
-setter!(fmi3SetInt8, "fmi3SetInt8", Int8, i8, |x| x as f64);
-setter!(fmi3SetUInt8, "fmi3SetUInt8", UInt8, u8, |x| x as f64);
-setter!(fmi3SetInt16, "fmi3SetInt16", Int16, i16, |x| x as f64);
-setter!(fmi3SetUInt16, "fmi3SetUInt16", UInt16, u16, |x| x as f64);
-setter!(fmi3SetInt32, "fmi3SetInt32", Int32, i32, |x| x as f64);
-setter!(fmi3SetUInt32, "fmi3SetUInt32", UInt32, u32, |x| x as f64);
-setter!(fmi3SetInt64, "fmi3SetInt64", Int64, i64, |x| x as f64);
-setter!(fmi3SetUInt64, "fmi3SetUInt64", UInt64, u64, |x| x as f64);
-setter!(fmi3SetBoolean, "fmi3SetBoolean", Boolean, u8, |x| (x != 0) as u8 as f64);
 
 /// No variable of these FMUs is a String or Binary: the calls check their arguments and report
-/// every value reference as unknown or of the wrong type.
-fn no_values_of(inst: &mut Instance, ty: Ty, fname: &str, vrs: &[u32], n_values: usize) -> CallResult<Status> {
-    if let Some(&vr) = vrs.first() {
-        return match inst.spec.var(vr) {
-            None => err(format!("{fname}: unknown value reference {vr}")),
-            Some(v) => err(format!("{fname}: variable `{}` (vr {vr}) is of type {:?}, not {:?}", v.name, v.ty, ty)),
-        };
-    }
-    if n_values != 0 {
-        return err(format!("{fname}: nValues = {n_values} but no value references were given"));
-    }
-    Ok(OK)
+/// every value reference as unknown or of the wrong type (`Instance::no_values_of`).
+macro_rules! no_values {
+    ($($fname:ident: $ty:ident, $check:ident($($arr:ident: $t:ty),+);)*) => {$(
+        #[cfg_attr(feature = "fmi3-exports", no_mangle)]
+        pub unsafe extern "C" fn $fname(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, $($arr: $t,)+ nValues: usize) -> Status {
+            call(instance, rule!(stringify!($fname)), |inst| {
+                $($check($arr, nValues, stringify!($arr))?;)+
+                inst.no_values_of(Ty::$ty, stringify!($fname), slice(valueReferences, nValueReferences, "valueReferences")?, nValues)
+            })
+        }
+    )*};
 }
 
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetString(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    values: *mut *const c_char,
-    nValues: usize,
-) -> Status {
-    call(instance, rule!("fmi3GetString"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice_mut(values, nValues, "values")?;
-        no_values_of(inst, Ty::String, "fmi3GetString", vrs, nValues)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetString(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    values: *const *const c_char,
-    nValues: usize,
-) -> Status {
-    call(instance, rule!("fmi3SetString"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(values, nValues, "values")?;
-        no_values_of(inst, Ty::String, "fmi3SetString", vrs, nValues)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetBinary(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    valueSizes: *mut usize,
-    values: *mut *const u8,
-    nValues: usize,
-) -> Status {
-    call(instance, rule!("fmi3GetBinary"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice_mut(valueSizes, nValues, "valueSizes")?;
-        slice_mut(values, nValues, "values")?;
-        no_values_of(inst, Ty::Binary, "fmi3GetBinary", vrs, nValues)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetBinary(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    valueSizes: *const usize,
-    values: *const *const u8,
-    nValues: usize,
-) -> Status {
-    call(instance, rule!("fmi3SetBinary"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(valueSizes, nValues, "valueSizes")?;
-        slice(values, nValues, "values")?;
-        no_values_of(inst, Ty::Binary, "fmi3SetBinary", vrs, nValues)
-    })
+no_values! {
+    fmi3GetString: String, slice_mut(values: *mut *const c_char);
+    fmi3SetString: String, slice(values: *const *const c_char);
+    fmi3GetBinary: Binary, slice_mut(valueSizes: *mut usize, values: *mut *const u8);
+    fmi3SetBinary: Binary, slice(valueSizes: *const usize, values: *const *const u8);
 }
 
 fn clock_indices(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Vec<usize>> {
@@ -563,8 +334,7 @@ pub unsafe extern "C" fn fmi3GetClock(
     call(instance, rule!("fmi3GetClock"), |inst| {
         let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
         let vals = slice_mut(values, nValueReferences, "values")?;
-        let idx = clock_indices(inst, "fmi3GetClock", vrs)?;
-        for (k, i) in idx.into_iter().enumerate() {
+        for (k, i) in clock_indices(inst, "fmi3GetClock", vrs)?.into_iter().enumerate() {
             vals[k] = inst.store.clock[i] as u8;
         }
         Ok(OK)
@@ -592,7 +362,7 @@ pub unsafe extern "C" fn fmi3SetClock(
             }
             if vals[k] != 0 && !inst.store.clock[i] {
                 if let Some(m) = periodic_activation_error(inst, i) {
-                    return refuse(inst, format!("fmi3SetClock: {m}; the activation is refused and nothing changed"));
+                    return inst.refuse(format!("fmi3SetClock: {m}; the activation is refused and nothing changed"));
                 }
             }
         }
@@ -729,198 +499,107 @@ pub unsafe extern "C" fn fmi3GetVariableDependencies(
 }
 
 // ---------------------------------------------------------------------------------------------
-// Getting and setting the internal FMU state
-
-unsafe fn snapshot<'a>(p: FmuState, fname: &str) -> CallResult<&'a mut Snapshot> {
-    if p.is_null() || !(p as usize).is_multiple_of(std::mem::align_of::<Snapshot>()) {
-        return err(format!("{fname}: FMUState is NULL or not an FMU state of this library"));
-    }
-    let s = &mut *(p as *mut Snapshot);
-    if s.magic != STATE_MAGIC {
-        return err(format!("{fname}: FMUState is not a live FMU state of this library"));
-    }
-    Ok(s)
-}
+// Getting and setting the internal FMU state (`c_abi`: snapshots of the instance core)
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3GetFMUState(instance: Instance_, FMUState: *mut FmuState) -> Status {
-    call(instance, rule!("fmi3GetFMUState"), |inst| {
-        let slot = out(FMUState, "FMUState")?;
-        let snap = inst.snapshot();
-        if slot.is_null() {
-            *slot = Box::into_raw(Box::new(snap)) as FmuState;
-        } else {
-            *snapshot(*slot, "fmi3GetFMUState")? = snap;
-        }
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3GetFMUState"), |inst| c_abi::store_snapshot::<Instance>(FMUState, inst.snapshot(), "fmi3GetFMUState"))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SetFMUState(instance: Instance_, FMUState: FmuState) -> Status {
     call(instance, rule!("fmi3SetFMUState"), |inst| {
-        let s = snapshot(FMUState, "fmi3SetFMUState")?;
-        inst.restore(s, "fmi3SetFMUState")?;
+        inst.restore(c_abi::snapshot::<Instance>(FMUState, "fmi3SetFMUState")?, "fmi3SetFMUState")?;
         Ok(OK)
     })
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3FreeFMUState(instance: Instance_, FMUState: *mut FmuState) -> Status {
-    call(instance, rule!("fmi3FreeFMUState"), |_inst| {
-        let slot = out(FMUState, "FMUState")?;
-        if slot.is_null() {
-            return Ok(OK);
-        }
-        let s = snapshot(*slot, "fmi3FreeFMUState")?;
-        s.magic = 0;
-        drop(Box::from_raw(s as *mut Snapshot));
-        *slot = std::ptr::null_mut();
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3FreeFMUState"), |_| c_abi::free_snapshot::<Instance>(FMUState, "fmi3FreeFMUState"))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SerializedFMUStateSize(instance: Instance_, FMUState: FmuState, size: *mut usize) -> Status {
-    call(instance, rule!("fmi3SerializedFMUStateSize"), |inst| {
-        let s = snapshot(FMUState, "fmi3SerializedFMUStateSize")?;
-        let n = out(size, "size")?;
-        *n = inst.serialize(s).len();
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3SerializedFMUStateSize"), |inst| c_abi::serialized_size(inst, FMUState, size, "fmi3SerializedFMUStateSize"))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SerializeFMUState(instance: Instance_, FMUState: FmuState, serializedState: *mut u8, size: usize) -> Status {
-    call(instance, rule!("fmi3SerializeFMUState"), |inst| {
-        let s = snapshot(FMUState, "fmi3SerializeFMUState")?;
-        let bytes = inst.serialize(s);
-        if size != bytes.len() {
-            return err(format!(
-                "fmi3SerializeFMUState: size = {size} but the serialized state has {} bytes (ask fmi3SerializedFMUStateSize)",
-                bytes.len()
-            ));
-        }
-        let dst = slice_mut(serializedState, size, "serializedState")?;
-        dst.copy_from_slice(&bytes);
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3SerializeFMUState"), |inst| c_abi::serialize(inst, FMUState, serializedState, size, "fmi3SerializeFMUState"))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3DeserializeFMUState(instance: Instance_, serializedState: *const u8, size: usize, FMUState: *mut FmuState) -> Status {
-    call(instance, rule!("fmi3DeserializeFMUState"), |inst| {
-        let bytes = slice(serializedState, size, "serializedState")?;
-        let slot = out(FMUState, "FMUState")?;
-        let snap = inst.deserialize(bytes, "fmi3DeserializeFMUState")?;
-        if slot.is_null() {
-            *slot = Box::into_raw(Box::new(snap)) as FmuState;
-        } else {
-            *snapshot(*slot, "fmi3DeserializeFMUState")? = snap;
-        }
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3DeserializeFMUState"), |inst| c_abi::deserialize(inst, serializedState, size, FMUState, "fmi3DeserializeFMUState"))
 }
 
 // ---------------------------------------------------------------------------------------------
 // Getting partial derivatives (FMI 3.0.2, 2.2.12): exact, from the model's matrices
 
-/// Checks the unknowns (Outputs and ContinuousStateDerivatives of the ModelStructure) and the
-/// knowns (Float64 inputs and continuous states) of a partial-derivative call.
-pub(crate) fn derivative_args(inst: &Instance, fname: &str, unknowns: &[u32], knowns: &[u32]) -> CallResult<()> {
-    let flag = if fname == "fmi3GetAdjointDerivative" { inst.spec.provides_adjoint_derivatives } else { inst.spec.provides_directional_derivatives };
-    if !flag {
-        return err(format!("{fname}: not provided (the modelDescription does not declare it)"));
-    }
-    for &vr in unknowns {
-        let structural = inst.spec.outputs.iter().chain(inst.spec.derivative_deps.iter()).any(|e| e.0 == vr);
-        if !structural {
-            return match inst.spec.var(vr) {
-                None => err(format!("{fname}: unknown value reference {vr}")),
-                Some(v) => err(format!("{fname}: `{}` is not an Output or ContinuousStateDerivative of the ModelStructure", v.name)),
-            };
-        }
-    }
-    for &vr in knowns {
-        let ok = inst.spec.var(vr).is_some_and(|v| v.causality == Causality::Input && v.ty == Ty::Float64) || inst.spec.states.contains(&vr);
-        if !ok {
-            return match inst.spec.var(vr) {
-                None => err(format!("{fname}: unknown value reference {vr}")),
-                Some(v) => err(format!("{fname}: `{}` is not a known of the derivatives (the Float64 inputs and the continuous states)", v.name)),
-            };
-        }
-    }
-    Ok(())
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetDirectionalDerivative(
-    instance: Instance_,
-    unknowns: *const ValueReference,
-    nUnknowns: usize,
-    knowns: *const ValueReference,
-    nKnowns: usize,
-    seed: *const f64,
-    nSeed: usize,
-    sensitivity: *mut f64,
-    nSensitivity: usize,
+/// fmi3GetDirectionalDerivative (sensitivity = J seed) and, `adjoint`, fmi3GetAdjointDerivative
+/// (sensitivity = seed^T J), for scalar variables: a seed per known (adjoint: per unknown), a
+/// sensitivity per unknown (adjoint: per known). The adjoint is formed from the directional
+/// derivatives J e_j, one known at a time: the columns of J are the exact matrix entries, so the
+/// result is the exact product.
+unsafe fn partial_derivative(
+    p: Instance_,
+    rule: &'static Rule,
+    adjoint: bool,
+    (unknowns, n_unknowns): (*const ValueReference, usize),
+    (knowns, n_knowns): (*const ValueReference, usize),
+    (seed, n_seed): (*const f64, usize),
+    (sensitivity, n_sensitivity): (*mut f64, usize),
 ) -> Status {
-    call(instance, rule!("fmi3GetDirectionalDerivative"), |inst| {
-        const F: &str = "fmi3GetDirectionalDerivative";
-        let unk = slice(unknowns, nUnknowns, "unknowns")?;
-        let kn = slice(knowns, nKnowns, "knowns")?;
-        if nSeed != nKnowns || nSensitivity != nUnknowns {
+    call(p, rule, |inst| {
+        let fname = rule.name;
+        let unk = slice(unknowns, n_unknowns, "unknowns")?;
+        let kn = slice(knowns, n_knowns, "knowns")?;
+        let [(seed_of, n_seed_of), (sensitivity_of, n_sensitivity_of)] =
+            if adjoint { [("Unknowns", n_unknowns), ("Knowns", n_knowns)] } else { [("Knowns", n_knowns), ("Unknowns", n_unknowns)] };
+        if n_seed != n_seed_of || n_sensitivity != n_sensitivity_of {
             return err(format!(
-                "{F}: nSeed = {nSeed} must equal nKnowns = {nKnowns} and nSensitivity = {nSensitivity} nUnknowns = {nUnknowns} (scalar variables)"
+                "{fname}: nSeed = {n_seed} must equal n{seed_of} = {n_seed_of} and nSensitivity = {n_sensitivity} n{sensitivity_of} = {n_sensitivity_of} (scalar variables)"
             ));
         }
-        let sd = slice(seed, nSeed, "seed")?;
-        let out = slice_mut(sensitivity, nSensitivity, "sensitivity")?;
-        derivative_args(inst, F, unk, kn)?;
-        ensure_prepared(inst)?;
-        inst.store.continuous_time = inst.mode == Mode::ContinuousTime;
-        inst.model.directional_derivative(&inst.store, inst.time, kn, sd, unk, out).or_else(|m| err(format!("{F}: {m}")))?;
-        Ok(OK)
-    })
-}
-
-/// The adjoint v^T J is formed from the directional derivatives J e_j, one known at a time:
-/// the columns of J are the exact matrix entries, so the result is the exact product.
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetAdjointDerivative(
-    instance: Instance_,
-    unknowns: *const ValueReference,
-    nUnknowns: usize,
-    knowns: *const ValueReference,
-    nKnowns: usize,
-    seed: *const f64,
-    nSeed: usize,
-    sensitivity: *mut f64,
-    nSensitivity: usize,
-) -> Status {
-    call(instance, rule!("fmi3GetAdjointDerivative"), |inst| {
-        const F: &str = "fmi3GetAdjointDerivative";
-        let unk = slice(unknowns, nUnknowns, "unknowns")?;
-        let kn = slice(knowns, nKnowns, "knowns")?;
-        if nSeed != nUnknowns || nSensitivity != nKnowns {
-            return err(format!(
-                "{F}: nSeed = {nSeed} must equal nUnknowns = {nUnknowns} and nSensitivity = {nSensitivity} nKnowns = {nKnowns} (scalar variables)"
-            ));
+        let sd = slice(seed, n_seed, "seed")?;
+        let out = slice_mut(sensitivity, n_sensitivity, "sensitivity")?;
+        if !adjoint {
+            inst.directional_derivative(fname, unk, kn, sd, out)?;
+            return Ok(OK);
         }
-        let sd = slice(seed, nSeed, "seed")?;
-        let out = slice_mut(sensitivity, nSensitivity, "sensitivity")?;
-        derivative_args(inst, F, unk, kn)?;
-        ensure_prepared(inst)?;
-        inst.store.continuous_time = inst.mode == Mode::ContinuousTime;
         let mut column = vec![0.0; unk.len()];
         for (j, known) in kn.iter().enumerate() {
-            inst.model
-                .directional_derivative(&inst.store, inst.time, std::slice::from_ref(known), &[1.0], unk, &mut column)
-                .or_else(|m| err(format!("{F}: {m}")))?;
+            inst.directional_derivative(fname, unk, std::slice::from_ref(known), &[1.0], &mut column)?;
             out[j] = column.iter().zip(sd).map(|(a, b)| a * b).sum();
         }
         Ok(OK)
     })
+}
+
+macro_rules! partial_derivative_fns {
+    ($($fname:ident, adjoint = $adjoint:expr;)*) => {$(
+        #[cfg_attr(feature = "fmi3-exports", no_mangle)]
+        pub unsafe extern "C" fn $fname(
+            instance: Instance_,
+            unknowns: *const ValueReference,
+            nUnknowns: usize,
+            knowns: *const ValueReference,
+            nKnowns: usize,
+            seed: *const f64,
+            nSeed: usize,
+            sensitivity: *mut f64,
+            nSensitivity: usize,
+        ) -> Status {
+            let rule = rule!(stringify!($fname));
+            partial_derivative(instance, rule, $adjoint, (unknowns, nUnknowns), (knowns, nKnowns), (seed, nSeed), (sensitivity, nSensitivity))
+        }
+    )*};
+}
+
+partial_derivative_fns! {
+    fmi3GetDirectionalDerivative, adjoint = false;
+    fmi3GetAdjointDerivative, adjoint = true;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -940,42 +619,63 @@ pub unsafe extern "C" fn fmi3ExitConfigurationMode(instance: Instance_) -> Statu
 }
 
 // ---------------------------------------------------------------------------------------------
-// Clock related functions
+// Clock related functions: the interval and shift of every Clock (periodic, constant interval,
+// shift 0), as decimal or as fraction
 
-fn clock_vars(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Vec<&'static super::spec::VarInfo>> {
-    Ok(clock_indices(inst, fname, vrs)?.into_iter().map(|i| &inst.spec.variables[i]).collect())
+/// The interval (`interval`) or the shift of each Clock of `vrs`, as (decimal, counter,
+/// resolution); the fraction is asked for (`fraction`), it is an exact decimal fraction. A
+/// Clock without supportsFraction is refused for the fraction functions (FMI 3.0.2, 2.4.4:
+/// supportsFraction "defines if the functions fmi3GetXXXFraction and fmi3SetIntervalFraction are
+/// allowed to be called"): the inner Err is the refusal's message.
+fn clock_timing(inst: &Instance, fname: &str, vrs: &[u32], interval: bool, fraction: bool) -> CallResult<Result<Vec<(f64, u64, u64)>, String>> {
+    let clocks: Vec<&VarInfo> = clock_indices(inst, fname, vrs)?.into_iter().map(|i| &inst.spec.variables[i]).collect();
+    if let Some(v) = clocks.iter().find(|v| fraction && !v.supports_fraction) {
+        return Ok(Err(format!(
+            "{fname}: `{}` does not declare supportsFraction = true, so the fraction functions may not be called for it; use the Decimal variant",
+            v.name
+        )));
+    }
+    let mut values = Vec::with_capacity(clocks.len());
+    for v in clocks {
+        let x = if interval { v.interval.map_or_else(|| err(format!("{fname}: `{}` has no interval", v.name)), Ok)? } else { 0.0 };
+        let (c, r) = match (fraction, as_fraction(x)) {
+            (false, _) => (0, 1),
+            (true, Some(f)) => f,
+            (true, None) => return err(format!("{fname}: the interval of `{}` has no exact decimal fraction", v.name)),
+        };
+        values.push((x, c, r));
+    }
+    Ok(Ok(values))
 }
 
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetIntervalDecimal(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    intervals: *mut f64,
-    qualifiers: *mut i32,
-) -> Status {
-    call(instance, rule!("fmi3GetIntervalDecimal"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        let iv = slice_mut(intervals, nValueReferences, "intervals")?;
-        let q = slice_mut(qualifiers, nValueReferences, "qualifiers")?;
-        for (k, v) in clock_vars(inst, "fmi3GetIntervalDecimal", vrs)?.into_iter().enumerate() {
-            match v.interval {
-                Some(x) => {
-                    iv[k] = x;
-                    // fmi3IntervalUnchanged from the first call on. 3.0.2 (2.2.8.4) defines
-                    // Unchanged only after a Changed; the later text (fmi-standard main, the
-                    // qualifier table) makes Unchanged the only valid answer for a constant
-                    // Clock ("constant Clock and fmi3IntervalChanged is not valid, since the
-                    // importer knows the interval"). Every importer takes the interval from
-                    // the modelDescription for a constant Clock, and FMPy reads either
-                    // qualifier, so the answer that is valid under the clarified text wins.
-                    q[k] = 1;
-                }
-                None => return err(format!("fmi3GetIntervalDecimal: `{}` has no interval", v.name)),
-            }
+/// fmi3Get{Interval,Shift}{Decimal,Fraction}: `put(k, value)` for the k-th Clock.
+fn get_clock_timing(
+    inst: &Instance,
+    fname: &str,
+    vrs: &[u32],
+    interval: bool,
+    fraction: bool,
+    mut put: impl FnMut(usize, (f64, u64, u64)),
+) -> CallResult<Status> {
+    match clock_timing(inst, fname, vrs, interval, fraction)? {
+        Err(m) => inst.refuse(m),
+        Ok(values) => {
+            values.into_iter().enumerate().for_each(|(k, v)| put(k, v));
+            Ok(OK)
         }
-        Ok(OK)
-    })
+    }
+}
+
+/// fmi3Set{Interval,Shift}{Decimal,Fraction}: every Clock has intervalVariability = constant.
+fn set_clock_timing(inst: &Instance, fname: &str, vrs: &[u32], fraction: bool) -> CallResult<Status> {
+    if let Err(m) = clock_timing(inst, fname, vrs, false, fraction)? {
+        return inst.refuse(m);
+    }
+    if let Some(&vr) = vrs.first() {
+        let name = inst.spec.var(vr).map_or("?", |v| v.name);
+        return err(format!("{fname}: `{name}` has intervalVariability = constant: its interval and shift cannot be set"));
+    }
+    Ok(OK)
 }
 
 /// intervalDecimal as counter / resolution with a decimal resolution, when that is exact.
@@ -991,159 +691,61 @@ fn as_fraction(x: f64) -> Option<(u64, u64)> {
     None
 }
 
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetIntervalFraction(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    counters: *mut u64,
-    resolutions: *mut u64,
-    qualifiers: *mut i32,
-) -> Status {
-    call(instance, rule!("fmi3GetIntervalFraction"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        let c = slice_mut(counters, nValueReferences, "counters")?;
-        let r = slice_mut(resolutions, nValueReferences, "resolutions")?;
-        let q = slice_mut(qualifiers, nValueReferences, "qualifiers")?;
-        if let Some(m) = no_fraction(inst, "fmi3GetIntervalFraction", vrs)? {
-            return refuse(inst, m);
+// fmi3IntervalUnchanged (1) from the first call on. 3.0.2 (2.2.8.4) defines Unchanged only after
+// a Changed; the later text (fmi-standard main, the qualifier table) makes Unchanged the only
+// valid answer for a constant Clock ("constant Clock and fmi3IntervalChanged is not valid, since
+// the importer knows the interval"). Every importer takes the interval from the modelDescription
+// for a constant Clock, and FMPy reads either qualifier, so the answer that is valid under the
+// clarified text wins.
+const INTERVAL_UNCHANGED: i32 = 1;
+
+/// The eight interval and shift functions: the arguments after the value references, and the
+/// body, with the instance, the references and their number.
+macro_rules! clock_timing_fns {
+    ($($fname:ident($($arr:ident: $t:ty),+) => |$inst:ident, $vrs:ident, $n:ident| $body:block)*) => {$(
+        #[cfg_attr(feature = "fmi3-exports", no_mangle)]
+        pub unsafe extern "C" fn $fname(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, $($arr: $t),+) -> Status {
+            call(instance, rule!(stringify!($fname)), |$inst| {
+                let ($vrs, $n) = (slice(valueReferences, nValueReferences, "valueReferences")?, nValueReferences);
+                $body
+            })
         }
-        for (k, v) in clock_vars(inst, "fmi3GetIntervalFraction", vrs)?.into_iter().enumerate() {
-            match v.interval.and_then(as_fraction) {
-                Some((cc, rr)) => {
-                    c[k] = cc;
-                    r[k] = rr;
-                    q[k] = 1;
-                }
-                None => return err(format!("fmi3GetIntervalFraction: the interval of `{}` has no exact decimal fraction", v.name)),
-            }
-        }
-        Ok(OK)
-    })
+    )*};
 }
 
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetShiftDecimal(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    shifts: *mut f64,
-) -> Status {
-    call(instance, rule!("fmi3GetShiftDecimal"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        let s = slice_mut(shifts, nValueReferences, "shifts")?;
-        let n = clock_vars(inst, "fmi3GetShiftDecimal", vrs)?.len();
-        s[..n].fill(0.0);
-        Ok(OK)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3GetShiftFraction(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    counters: *mut u64,
-    resolutions: *mut u64,
-) -> Status {
-    call(instance, rule!("fmi3GetShiftFraction"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        let c = slice_mut(counters, nValueReferences, "counters")?;
-        let r = slice_mut(resolutions, nValueReferences, "resolutions")?;
-        if let Some(m) = no_fraction(inst, "fmi3GetShiftFraction", vrs)? {
-            return refuse(inst, m);
-        }
-        for k in 0..clock_vars(inst, "fmi3GetShiftFraction", vrs)?.len() {
-            c[k] = 0;
-            r[k] = 1;
-        }
-        Ok(OK)
-    })
-}
-
-/// supportsFraction (default false) "defines if the functions fmi3GetXXXFraction and
-/// fmi3SetIntervalFraction are allowed to be called" (FMI 3.0.2, 2.4.4): the message for a
-/// Clock among `vrs` without it.
-fn no_fraction(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Option<String>> {
-    Ok(clock_vars(inst, fname, vrs)?.into_iter().find(|v| !v.supports_fraction).map(|v| {
-        format!(
-            "{fname}: `{}` does not declare supportsFraction = true, so the fraction functions may not be called for it; use the Decimal variant",
-            v.name
-        )
-    }))
-}
-
-fn constant_clock(inst: &Instance, fname: &str, vrs: &[u32]) -> CallResult<Status> {
-    if let Some(v) = clock_vars(inst, fname, vrs)?.first() {
-        return err(format!("{fname}: `{}` has intervalVariability = constant: its interval and shift cannot be set", v.name));
+clock_timing_fns! {
+    fmi3GetIntervalDecimal(intervals: *mut f64, qualifiers: *mut i32) => |inst, vrs, n| {
+        let (iv, q) = (slice_mut(intervals, n, "intervals")?, slice_mut(qualifiers, n, "qualifiers")?);
+        get_clock_timing(inst, "fmi3GetIntervalDecimal", vrs, true, false, |k, (x, _, _)| (iv[k], q[k]) = (x, INTERVAL_UNCHANGED))
     }
-    Ok(OK)
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetIntervalDecimal(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    intervals: *const f64,
-) -> Status {
-    call(instance, rule!("fmi3SetIntervalDecimal"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(intervals, nValueReferences, "intervals")?;
-        constant_clock(inst, "fmi3SetIntervalDecimal", vrs)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetIntervalFraction(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    counters: *const u64,
-    resolutions: *const u64,
-) -> Status {
-    call(instance, rule!("fmi3SetIntervalFraction"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(counters, nValueReferences, "counters")?;
-        slice(resolutions, nValueReferences, "resolutions")?;
-        if let Some(m) = no_fraction(inst, "fmi3SetIntervalFraction", vrs)? {
-            return refuse(inst, m);
-        }
-        constant_clock(inst, "fmi3SetIntervalFraction", vrs)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetShiftDecimal(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    shifts: *const f64,
-) -> Status {
-    call(instance, rule!("fmi3SetShiftDecimal"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(shifts, nValueReferences, "shifts")?;
-        constant_clock(inst, "fmi3SetShiftDecimal", vrs)
-    })
-}
-
-#[cfg_attr(feature = "fmi3-exports", no_mangle)]
-pub unsafe extern "C" fn fmi3SetShiftFraction(
-    instance: Instance_,
-    valueReferences: *const ValueReference,
-    nValueReferences: usize,
-    counters: *const u64,
-    resolutions: *const u64,
-) -> Status {
-    call(instance, rule!("fmi3SetShiftFraction"), |inst| {
-        let vrs = slice(valueReferences, nValueReferences, "valueReferences")?;
-        slice(counters, nValueReferences, "counters")?;
-        slice(resolutions, nValueReferences, "resolutions")?;
-        if let Some(m) = no_fraction(inst, "fmi3SetShiftFraction", vrs)? {
-            return refuse(inst, m);
-        }
-        constant_clock(inst, "fmi3SetShiftFraction", vrs)
-    })
+    fmi3GetIntervalFraction(counters: *mut u64, resolutions: *mut u64, qualifiers: *mut i32) => |inst, vrs, n| {
+        let (c, r, q) = (slice_mut(counters, n, "counters")?, slice_mut(resolutions, n, "resolutions")?, slice_mut(qualifiers, n, "qualifiers")?);
+        get_clock_timing(inst, "fmi3GetIntervalFraction", vrs, true, true, |k, (_, cc, rr)| (c[k], r[k], q[k]) = (cc, rr, INTERVAL_UNCHANGED))
+    }
+    fmi3GetShiftDecimal(shifts: *mut f64) => |inst, vrs, n| {
+        let s = slice_mut(shifts, n, "shifts")?;
+        get_clock_timing(inst, "fmi3GetShiftDecimal", vrs, false, false, |k, (x, _, _)| s[k] = x)
+    }
+    fmi3GetShiftFraction(counters: *mut u64, resolutions: *mut u64) => |inst, vrs, n| {
+        let (c, r) = (slice_mut(counters, n, "counters")?, slice_mut(resolutions, n, "resolutions")?);
+        get_clock_timing(inst, "fmi3GetShiftFraction", vrs, false, true, |k, (_, cc, rr)| (c[k], r[k]) = (cc, rr))
+    }
+    fmi3SetIntervalDecimal(intervals: *const f64) => |inst, vrs, n| {
+        slice(intervals, n, "intervals")?;
+        set_clock_timing(inst, "fmi3SetIntervalDecimal", vrs, false)
+    }
+    fmi3SetIntervalFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
+        (slice(counters, n, "counters")?, slice(resolutions, n, "resolutions")?);
+        set_clock_timing(inst, "fmi3SetIntervalFraction", vrs, true)
+    }
+    fmi3SetShiftDecimal(shifts: *const f64) => |inst, vrs, n| {
+        slice(shifts, n, "shifts")?;
+        set_clock_timing(inst, "fmi3SetShiftDecimal", vrs, false)
+    }
+    fmi3SetShiftFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
+        (slice(counters, n, "counters")?, slice(resolutions, n, "resolutions")?);
+        set_clock_timing(inst, "fmi3SetShiftFraction", vrs, true)
+    }
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
@@ -1168,33 +770,11 @@ pub unsafe extern "C" fn fmi3UpdateDiscreteStates(
     nextEventTime: *mut f64,
 ) -> Status {
     call(instance, rule!("fmi3UpdateDiscreteStates"), |inst| {
-        let t = inst.time;
-        let next = inst.model.update_discrete(&mut inst.store, t).or_else(err)?;
-        // the periodic clocks active in this update took their tick
-        for i in 0..inst.store.clock.len() {
-            if inst.store.clock[i] {
-                if let Some(period) = inst.spec.variables[i].interval {
-                    inst.ticks[i] = ((t - inst.start_time) / period).round().max(0.0) as u64 + 1;
-                    inst.ticked[i] = true;
-                }
-            }
-        }
-        inst.store.clock.iter_mut().for_each(|c| *c = false);
-        inst.dirty = true;
-        if inst.log_enabled("logEvents") {
-            inst.log.emit(&inst.name, OK, "logEvents", &format!("discrete update at t = {t}; next time event {next:?}"));
-        }
+        let (next, values_changed) = inst.discrete_update()?;
         put_bool(discreteStatesNeedUpdate, false);
         put_bool(terminateSimulation, false);
         put_bool(nominalsOfContinuousStatesChanged, false);
-        // valuesOfContinuousStatesChanged (FMI 3.0.2, 2.3.5) is true when the update switched a
-        // held input of the analog loop (u_d at a sample, the delayed u_d at L later): the
-        // states keep their values but their derivatives jump. The standard has the importer
-        // restart its integrator after every Event Mode anyway (3.1.1), and such importers only
-        // re-read the unchanged states; integrators that reinitialise on this flag alone
-        // (fmusim with CVode) would otherwise integrate across the jump with their old history
-        // (u lagging u_d, then error-test failures). The states declare reinit = "true".
-        put_bool(valuesOfContinuousStatesChanged, inst.iface == Iface::ModelExchange && inst.model.dynamics_jumped());
+        put_bool(valuesOfContinuousStatesChanged, values_changed);
         // the same next time event in both interface types (Co-Simulation with Event Mode: the
         // instant at which fmi3DoStep also reports eventHandlingNeeded)
         put_bool(nextEventTimeDefined, next.is_some());
@@ -1219,16 +799,19 @@ fn active_clock_left(inst: &Instance, fname: &str) -> Option<String> {
     ))
 }
 
+/// Leaves Event Mode for `mode` (Continuous-Time or Step Mode), unless a Clock is left active.
+fn leave_event_mode(inst: &mut Instance, fname: &str, mode: Mode) -> CallResult<Status> {
+    if let Some(m) = active_clock_left(inst, fname) {
+        return inst.refuse(m);
+    }
+    inst.mode = mode;
+    inst.dirty = true;
+    Ok(OK)
+}
+
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3EnterContinuousTimeMode(instance: Instance_) -> Status {
-    call(instance, rule!("fmi3EnterContinuousTimeMode"), |inst| {
-        if let Some(m) = active_clock_left(inst, "fmi3EnterContinuousTimeMode") {
-            return refuse(inst, m);
-        }
-        inst.mode = Mode::ContinuousTime;
-        inst.dirty = true;
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3EnterContinuousTimeMode"), |inst| leave_event_mode(inst, "fmi3EnterContinuousTimeMode", Mode::ContinuousTime))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
@@ -1239,78 +822,39 @@ pub unsafe extern "C" fn fmi3CompletedIntegratorStep(
     terminateSimulation: *mut u8,
 ) -> Status {
     call(instance, rule!("fmi3CompletedIntegratorStep"), |inst| {
-        if let Some(m) = inst.past_stop_time("fmi3CompletedIntegratorStep") {
-            return refuse(inst, m);
-        }
-        let e = out(enterEventMode, "enterEventMode")?;
-        let t = out(terminateSimulation, "terminateSimulation")?;
-        // the only events are time events, announced through nextEventTime
-        *e = 0;
-        *t = 0;
-        Ok(OK)
+        inst.completed_integrator_step(
+            "fmi3CompletedIntegratorStep",
+            out(enterEventMode, "enterEventMode"),
+            out(terminateSimulation, "terminateSimulation"),
+        )
     })
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SetTime(instance: Instance_, time: f64) -> Status {
-    call(instance, rule!("fmi3SetTime"), |inst| {
-        if !time.is_finite() {
-            return err(format!("fmi3SetTime: time = {time} must be finite"));
-        }
-        // a time past stopTime is accepted here and refused where it would become a result
-        // (Instance::past_stop_time): integrators evaluate the derivatives past their last step
-        inst.time = time;
-        inst.dirty = true;
-        Ok(OK)
-    })
-}
-
-fn check_n_states(inst: &Instance, n: usize, fname: &str) -> CallResult<()> {
-    if n != inst.spec.states.len() {
-        return err(format!("{fname}: nContinuousStates = {n} but the model has {} continuous states", inst.spec.states.len()));
-    }
-    Ok(())
-}
-
-pub(crate) fn ensure_prepared(inst: &mut Instance) -> CallResult<()> {
-    if !inst.prepared {
-        inst.prepare()?;
-    }
-    Ok(())
+    call(instance, rule!("fmi3SetTime"), |inst| inst.set_time("fmi3SetTime", time))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3SetContinuousStates(instance: Instance_, continuousStates: *const f64, nContinuousStates: usize) -> Status {
     call(instance, rule!("fmi3SetContinuousStates"), |inst| {
-        check_n_states(inst, nContinuousStates, "fmi3SetContinuousStates")?;
-        let x = slice(continuousStates, nContinuousStates, "continuousStates")?;
-        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
-            let name = inst.spec.var(inst.spec.states[k]).map_or("?", |v| v.name);
-            return err(format!("fmi3SetContinuousStates: state `{name}` = {} is not finite (the integration diverged)", x[k]));
-        }
-        inst.model.set_states(x);
-        inst.dirty = true;
-        Ok(OK)
+        inst.check_n_states(nContinuousStates, "fmi3SetContinuousStates", "nContinuousStates")?;
+        inst.set_continuous_states("fmi3SetContinuousStates", slice(continuousStates, nContinuousStates, "continuousStates")?)
     })
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3GetContinuousStateDerivatives(instance: Instance_, derivatives: *mut f64, nContinuousStates: usize) -> Status {
     call(instance, rule!("fmi3GetContinuousStateDerivatives"), |inst| {
-        check_n_states(inst, nContinuousStates, "fmi3GetContinuousStateDerivatives")?;
-        let dx = slice_mut(derivatives, nContinuousStates, "derivatives")?;
-        ensure_prepared(inst)?;
-        inst.model.derivatives(&inst.store, inst.time, dx);
-        Ok(OK)
+        inst.check_n_states(nContinuousStates, "fmi3GetContinuousStateDerivatives", "nContinuousStates")?;
+        inst.state_derivatives(slice_mut(derivatives, nContinuousStates, "derivatives")?)
     })
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3GetEventIndicators(instance: Instance_, eventIndicators: *mut f64, nEventIndicators: usize) -> Status {
     call(instance, rule!("fmi3GetEventIndicators"), |inst| {
-        if nEventIndicators != inst.spec.n_event_indicators {
-            return err(format!("fmi3GetEventIndicators: nEventIndicators = {nEventIndicators} but the model has {}", inst.spec.n_event_indicators));
-        }
+        inst.event_indicators("fmi3GetEventIndicators", "nEventIndicators", nEventIndicators)?;
         slice_mut(eventIndicators, nEventIndicators, "eventIndicators")?;
         Ok(OK)
     })
@@ -1319,20 +863,16 @@ pub unsafe extern "C" fn fmi3GetEventIndicators(instance: Instance_, eventIndica
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3GetContinuousStates(instance: Instance_, continuousStates: *mut f64, nContinuousStates: usize) -> Status {
     call(instance, rule!("fmi3GetContinuousStates"), |inst| {
-        check_n_states(inst, nContinuousStates, "fmi3GetContinuousStates")?;
-        let x = slice_mut(continuousStates, nContinuousStates, "continuousStates")?;
-        ensure_prepared(inst)?;
-        inst.model.get_states(x);
-        Ok(OK)
+        inst.check_n_states(nContinuousStates, "fmi3GetContinuousStates", "nContinuousStates")?;
+        inst.continuous_states(slice_mut(continuousStates, nContinuousStates, "continuousStates")?)
     })
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3GetNominalsOfContinuousStates(instance: Instance_, nominals: *mut f64, nContinuousStates: usize) -> Status {
     call(instance, rule!("fmi3GetNominalsOfContinuousStates"), |inst| {
-        check_n_states(inst, nContinuousStates, "fmi3GetNominalsOfContinuousStates")?;
-        let x = slice_mut(nominals, nContinuousStates, "nominals")?;
-        inst.model.nominals(x);
+        inst.check_n_states(nContinuousStates, "fmi3GetNominalsOfContinuousStates", "nContinuousStates")?;
+        inst.model.nominals(slice_mut(nominals, nContinuousStates, "nominals")?);
         Ok(OK)
     })
 }
@@ -1358,14 +898,7 @@ pub unsafe extern "C" fn fmi3GetNumberOfContinuousStates(instance: Instance_, nC
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
 pub unsafe extern "C" fn fmi3EnterStepMode(instance: Instance_) -> Status {
-    call(instance, rule!("fmi3EnterStepMode"), |inst| {
-        if let Some(m) = active_clock_left(inst, "fmi3EnterStepMode") {
-            return refuse(inst, m);
-        }
-        inst.mode = Mode::Step;
-        inst.dirty = true;
-        Ok(OK)
-    })
+    call(instance, rule!("fmi3EnterStepMode"), |inst| leave_event_mode(inst, "fmi3EnterStepMode", Mode::Step))
 }
 
 #[cfg_attr(feature = "fmi3-exports", no_mangle)]
@@ -1393,19 +926,8 @@ pub unsafe extern "C" fn fmi3DoStep(
 ) -> Status {
     call(instance, rule!("fmi3DoStep"), |inst| {
         let (t, dt) = (currentCommunicationPoint, communicationStepSize);
-        if !t.is_finite() || !dt.is_finite() || dt <= 0.0 {
-            return refuse(
-                inst,
-                format!("fmi3DoStep: currentCommunicationPoint = {t} must be finite and communicationStepSize = {dt} finite and > 0"),
-            );
-        }
-        if (t - inst.time).abs() > time_tol(inst.time) {
-            return refuse(inst, format!("fmi3DoStep: currentCommunicationPoint = {t} but the FMU is at t = {}", inst.time));
-        }
-        if let Some(stop) = inst.stop_time {
-            if t + dt > stop + time_tol(stop) {
-                return refuse(inst, format!("fmi3DoStep: the step to {} goes past stopTime = {stop} (stopTimeDefined)", t + dt));
-            }
+        if let Some(m) = inst.step_refusal("fmi3DoStep", t, dt) {
+            return inst.refuse(m);
         }
         let e = out(eventHandlingNeeded, "eventHandlingNeeded")?;
         let term = out(terminateSimulation, "terminateSimulation")?;
@@ -1447,5 +969,5 @@ pub unsafe extern "C" fn fmi3ActivateModelPartition(instance: Instance_, _clockR
 
 /// Memory held by a live instance (for the memory report); 0 for an invalid handle.
 pub unsafe fn instance_heap_bytes(p: Instance_) -> usize {
-    instance(p).map_or(0, |i| i.heap_bytes())
+    c_abi::handle::<Instance>(p).map_or(0, |i| i.heap_bytes())
 }

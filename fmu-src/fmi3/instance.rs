@@ -1,11 +1,14 @@
-//! One FMU instance: the state machine, logging, variable access with every argument check, and
-//! FMU-state snapshots. The C entry points in `api.rs` are thin wrappers around these methods.
+//! The instance core both FMI layers run on (standard-neutral): the variable store, access rules
+//! per state with every argument check, logging, the operations whose logic is the same in FMI
+//! 2.0 and 3.0 (stepping, discrete updates, continuous states, partial derivatives) and FMU-state
+//! snapshots with their exact serialization. The C entry points of `fmi3/api.rs` and
+//! `fmi2/api.rs` are thin wrappers around these methods (through `crate::fmu::c_abi`).
 
 use super::codec::{self, Reader, Writer};
 use super::model::Model;
 use super::spec::{Causality, Initial, ModelSpec, Ty, VarInfo, Variability};
 use super::store::Store;
-use super::table::{Iface, Mode, Rule, CS, ME};
+use super::table::{Iface, Mode};
 use std::ffi::{c_char, c_void, CString};
 
 pub type Status = i32;
@@ -20,6 +23,11 @@ pub type LogCallback = Option<unsafe extern "C" fn(env: *mut c_void, status: Sta
 pub type Fmi2LogCallback = Option<
     unsafe extern "C" fn(env: *mut c_void, instance_name: *const c_char, status: Status, category: *const c_char, message: *const c_char, ...),
 >;
+
+/// The tolerance of a time against the FMU's time (a communication point, stopTime).
+pub fn time_tol(t: f64) -> f64 {
+    1e-9 * (1.0 + t.abs())
+}
 
 pub const INSTANCE_MAGIC: u64 = 0x5344_524c_5946_4d55; // "SDRLYFMU"
 pub const STATE_MAGIC: u64 = 0x5344_524c_5953_5441; // "SDRLYSTA"
@@ -98,11 +106,14 @@ pub struct Instance {
     pub fmi2: bool,
 }
 
-/// What fmi3GetFMUState hands out.
+/// What fmi3GetFMUState and fmi2GetFMUstate hand out.
 pub struct Snapshot {
     pub magic: u64,
     pub token: &'static str,
     pub mode: Mode,
+    /// taken in the FMI 2.0 Error state (the core's mode is Terminated there): restoring it
+    /// gives the Error state again, not a usable Terminated instance (FMI 2.0.4, 2.1.3)
+    pub failed: bool,
     pub time: f64,
     pub start_time: f64,
     pub stop_time: Option<f64>,
@@ -160,31 +171,6 @@ impl Instance {
 
     pub fn log_error(&self, msg: &str) {
         self.log(ERROR, "logStatusError", msg);
-    }
-
-    /// Checks the call against the standard's table. An illegal call leaves the state as it is.
-    pub fn check(&self, rule: &Rule) -> CallResult<()> {
-        if self.mode == Mode::Fatal {
-            return Err(Fail { status: ERROR, msg: format!("{}: the instance had a fatal error; only fmi3FreeInstance is allowed", rule.name) });
-        }
-        let iface_bit = match self.iface {
-            Iface::ModelExchange => ME,
-            Iface::CoSimulation => CS,
-        };
-        if rule.ifaces & iface_bit == 0 {
-            let kind = match self.iface {
-                Iface::ModelExchange => "Model Exchange",
-                Iface::CoSimulation => "Co-Simulation",
-            };
-            return err(format!("{}: not available in {kind}", rule.name));
-        }
-        if rule.states & self.mode.bit() == 0 {
-            return err(format!("{}: illegal call in state {}", rule.name, self.mode));
-        }
-        if self.log_enabled("logCalls") {
-            self.log.emit(&self.name, OK, "logCalls", &format!("{} (state {})", rule.name, self.mode));
-        }
-        Ok(())
     }
 
     fn var_for_access(&self, vr: u32, access: Ty, fname: &str) -> CallResult<(usize, &'static VarInfo)> {
@@ -254,8 +240,24 @@ impl Instance {
         }
     }
 
+    /// Refuses a call that breaks the standard's rules for the importer (a call or a variable
+    /// access the state forbids, a clock activated twice, off its grid or after a skipped
+    /// activation, a time past stopTime, a step off the FMU's time): fmi*Error with the message,
+    /// and the instance exactly as before the call, state-machine state included, as for a
+    /// call the table forbids. FMI 3.0.2, 2.2.4 asks for fmi3Error; the ways on from there
+    /// (fmi*SetFMUState to an earlier state, fmi*Reset) work, and so does an importer that
+    /// simply carries on correctly: nothing of the refused call remains.
+    pub fn refuse(&self, msg: String) -> CallResult<Status> {
+        self.log_error(&msg);
+        Ok(ERROR)
+    }
+
     /// Reads values: `vrs` index variables, each of whose scalar values is put through `put`.
-    pub fn get_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, mut put: impl FnMut(usize, f64)) -> CallResult<()> {
+    /// A time past stopTime is refused (`past_stop_time`).
+    pub fn get_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, mut put: impl FnMut(usize, f64)) -> CallResult<Status> {
+        if let Some(m) = self.past_stop_time(fname) {
+            return self.refuse(m);
+        }
         // check everything before computing or writing anything
         let mut idx = Vec::with_capacity(vrs.len());
         for &vr in vrs {
@@ -270,7 +272,7 @@ impl Instance {
         for (k, i) in idx.into_iter().enumerate() {
             put(k, self.store.val[i]);
         }
-        Ok(())
+        Ok(OK)
     }
 
     /// Whether the variable may be set in the current state (FMI 3.0, 2.3 per state).
@@ -311,15 +313,23 @@ impl Instance {
         }
     }
 
-    /// Writes values after checking every reference, type, state rule and value.
-    pub fn set_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, get: impl Fn(usize) -> f64) -> CallResult<()> {
+    /// Writes values after checking every reference, type, state rule and value. A variable the
+    /// state does not let the importer set (a fixed parameter after Initialization Mode, an
+    /// output, a clocked variable off its clock, ...) is refused: the standard's per-state lists
+    /// of settable variables belong to its state machine (FMI 3.0.2, 2.3 and 4.2.1; FMI 2.0.4,
+    /// 3.2.3 and 4.2.4), and a call the state machine forbids leaves the instance as it was
+    /// (fmi*Error, nothing set; `refuse`). Unknown references, wrong types and bad values are
+    /// errors of the call.
+    pub fn set_values(&mut self, access: Ty, fname: &str, vrs: &[u32], n_values: usize, get: impl Fn(usize) -> f64) -> CallResult<Status> {
         let mut idx = Vec::with_capacity(vrs.len());
         for &vr in vrs {
             let (i, v) = self.var_for_access(vr, access, fname)?;
             if let Err(m) = self.settable(v) {
-                return err(format!("{fname}: {m}"));
+                return self.refuse(format!("{fname}: {m}"));
             }
-            self.check_clocked_access(v, fname, true)?;
+            if let Err(Fail { msg, .. }) = self.check_clocked_access(v, fname, true) {
+                return self.refuse(msg);
+            }
             idx.push(i);
         }
         if n_values != vrs.len() {
@@ -355,7 +365,213 @@ impl Instance {
                 self.prepared = false;
             }
         }
+        Ok(OK)
+    }
+
+    /// fmi*GetString/SetString, fmi3GetBinary/SetBinary: no variable of these FMUs has such a
+    /// type, so the call checks its arguments and reports any reference as unknown or of
+    /// another type.
+    pub fn no_values_of(&self, ty: Ty, fname: &str, vrs: &[u32], n_values: usize) -> CallResult<Status> {
+        if let Some(&vr) = vrs.first() {
+            return match self.spec.var(vr) {
+                None => err(format!("{fname}: unknown value reference {vr}")),
+                Some(v) => err(format!("{fname}: variable `{}` (vr {vr}) is of type {:?}, not {:?}", v.name, v.ty, ty)),
+            };
+        }
+        if n_values != 0 {
+            return err(format!("{fname}: nValues = {n_values} but no value references were given"));
+        }
+        Ok(OK)
+    }
+
+    /// fmi3EnterInitializationMode / fmi2SetupExperiment: the experiment's start and stop time.
+    pub fn set_experiment(&mut self, fname: &str, start: f64, stop: Option<f64>) -> CallResult<()> {
+        if !start.is_finite() {
+            return err(format!("{fname}: startTime = {start} must be finite"));
+        }
+        if let Some(stop) = stop.filter(|stop| !(*stop >= start)) {
+            return err(format!("{fname}: stopTime = {stop} must be >= startTime = {start}"));
+        }
+        self.start_time = start;
+        self.time = start;
+        self.stop_time = stop;
         Ok(())
+    }
+
+    /// fmi3EnterInitializationMode / fmi2EnterInitializationMode (after the experiment is set).
+    pub fn enter_initialization(&mut self) {
+        self.time = self.start_time;
+        self.ticks.iter_mut().for_each(|k| *k = 0);
+        self.ticked.iter_mut().for_each(|t| *t = false);
+        self.mode = Mode::Initialization;
+        self.prepared = false;
+        self.dirty = true;
+    }
+
+    /// fmi*ExitInitializationMode: the model initialised from the parameters set, the outputs
+    /// computed (the layer then moves to its first state after initialisation).
+    pub fn exit_initialization(&mut self) -> CallResult<()> {
+        self.ensure_prepared()?;
+        self.refresh()
+    }
+
+    /// fmi*CompletedIntegratorStep: a time past stopTime is refused; the only events are time
+    /// events, announced through nextEventTime, so no event and no termination is asked for.
+    pub fn completed_integrator_step<B: From<bool>>(
+        &self,
+        fname: &str,
+        enter_event_mode: CallResult<&mut B>,
+        terminate: CallResult<&mut B>,
+    ) -> CallResult<Status> {
+        if let Some(m) = self.past_stop_time(fname) {
+            return self.refuse(m);
+        }
+        *enter_event_mode? = false.into();
+        *terminate? = false.into();
+        Ok(OK)
+    }
+
+    /// fmi*GetEventIndicators: the models have none (time events only); checks the count `n`.
+    pub fn event_indicators(&self, fname: &str, arg: &str, n: usize) -> CallResult<()> {
+        if n != self.spec.n_event_indicators {
+            return err(format!("{fname}: {arg} = {n} but the model has {}", self.spec.n_event_indicators));
+        }
+        Ok(())
+    }
+
+    /// The model is initialised from the current parameters (before the first evaluation).
+    pub fn ensure_prepared(&mut self) -> CallResult<()> {
+        if !self.prepared {
+            self.prepare()?;
+        }
+        Ok(())
+    }
+
+    /// Checks the state vector length `n` (argument `arg`) of a Model Exchange call.
+    pub fn check_n_states(&self, n: usize, fname: &str, arg: &str) -> CallResult<()> {
+        if n != self.spec.states.len() {
+            return err(format!("{fname}: {arg} = {n} but the model has {} continuous states", self.spec.states.len()));
+        }
+        Ok(())
+    }
+
+    /// fmi*SetTime. A time past stopTime is accepted here and refused where it would become a
+    /// result (`past_stop_time`): integrators evaluate the derivatives past their last step.
+    pub fn set_time(&mut self, fname: &str, time: f64) -> CallResult<Status> {
+        if !time.is_finite() {
+            return err(format!("{fname}: time = {time} must be finite"));
+        }
+        self.time = time;
+        self.dirty = true;
+        Ok(OK)
+    }
+
+    /// fmi*SetContinuousStates; a state that is not finite means the integration diverged.
+    pub fn set_continuous_states(&mut self, fname: &str, x: &[f64]) -> CallResult<Status> {
+        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
+            let name = self.spec.var(self.spec.states[k]).map_or("?", |v| v.name);
+            return err(format!("{fname}: state `{name}` = {} is not finite (the integration diverged)", x[k]));
+        }
+        self.model.set_states(x);
+        self.dirty = true;
+        Ok(OK)
+    }
+
+    /// fmi3GetContinuousStateDerivatives / fmi2GetDerivatives.
+    pub fn state_derivatives(&mut self, dx: &mut [f64]) -> CallResult<Status> {
+        self.ensure_prepared()?;
+        self.model.derivatives(&self.store, self.time, dx);
+        Ok(OK)
+    }
+
+    /// fmi*GetContinuousStates.
+    pub fn continuous_states(&mut self, x: &mut [f64]) -> CallResult<Status> {
+        self.ensure_prepared()?;
+        self.model.get_states(x);
+        Ok(OK)
+    }
+
+    /// Why a Co-Simulation step from `t` by `dt` is refused (None: it is not): a step that is
+    /// not finite or not forward, off the FMU's time, or past stopTime.
+    pub fn step_refusal(&self, fname: &str, t: f64, dt: f64) -> Option<String> {
+        if !t.is_finite() || !dt.is_finite() || dt <= 0.0 {
+            return Some(format!("{fname}: currentCommunicationPoint = {t} must be finite and communicationStepSize = {dt} finite and > 0"));
+        }
+        if (t - self.time).abs() > time_tol(self.time) {
+            return Some(format!("{fname}: currentCommunicationPoint = {t} but the FMU is at t = {}", self.time));
+        }
+        let stop = self.stop_time.filter(|&stop| t + dt > stop + time_tol(stop))?;
+        Some(format!("{fname}: the step to {} goes past stopTime = {stop} (stopTimeDefined)", t + dt))
+    }
+
+    /// Event Mode (fmi3UpdateDiscreteStates, fmi2NewDiscreteStates): handles every time event
+    /// due now and every active clock, then deactivates the clocks. Returns the next time event
+    /// and valuesOfContinuousStatesChanged.
+    ///
+    /// valuesOfContinuousStatesChanged (FMI 3.0.2, 2.3.5; FMI 2.0.4, 3.2.2) is true when the
+    /// update switched a held input of the analog loop (u_d at a sample, the delayed u_d at L
+    /// later): the states keep their values but their derivatives jump. The standards have the
+    /// importer restart its integrator after every Event Mode anyway (3.0: 3.1.1), and such
+    /// importers only re-read the unchanged states; integrators that reinitialise on this flag
+    /// alone (fmusim with CVode) would otherwise integrate across the jump with their old
+    /// history (u lagging u_d, then error-test failures). The states declare reinit = "true".
+    pub fn discrete_update(&mut self) -> CallResult<(Option<f64>, bool)> {
+        let t = self.time;
+        let next = self.model.update_discrete(&mut self.store, t).or_else(err)?;
+        // the periodic clocks active in this update took their tick
+        for i in 0..self.store.clock.len() {
+            if self.store.clock[i] {
+                if let Some(period) = self.spec.variables[i].interval {
+                    self.ticks[i] = ((t - self.start_time) / period).round().max(0.0) as u64 + 1;
+                    self.ticked[i] = true;
+                }
+            }
+        }
+        self.store.clock.iter_mut().for_each(|c| *c = false);
+        self.dirty = true;
+        if self.log_enabled("logEvents") {
+            self.log.emit(&self.name, OK, "logEvents", &format!("discrete update at t = {t}; next time event {next:?}"));
+        }
+        Ok((next, self.iface == Iface::ModelExchange && self.model.dynamics_jumped()))
+    }
+
+    /// Checks the unknowns (Outputs and ContinuousStateDerivatives of the ModelStructure) and
+    /// the knowns (Float64 inputs and continuous states) of a partial-derivative call.
+    fn derivative_args(&self, fname: &str, unknowns: &[u32], knowns: &[u32]) -> CallResult<()> {
+        let flag =
+            if fname == "fmi3GetAdjointDerivative" { self.spec.provides_adjoint_derivatives } else { self.spec.provides_directional_derivatives };
+        if !flag {
+            return err(format!("{fname}: not provided (the modelDescription does not declare it)"));
+        }
+        for &vr in unknowns {
+            let structural = self.spec.outputs.iter().chain(self.spec.derivative_deps.iter()).any(|e| e.0 == vr);
+            if !structural {
+                return match self.spec.var(vr) {
+                    None => err(format!("{fname}: unknown value reference {vr}")),
+                    Some(v) => err(format!("{fname}: `{}` is not an Output or ContinuousStateDerivative of the ModelStructure", v.name)),
+                };
+            }
+        }
+        for &vr in knowns {
+            let ok = self.spec.var(vr).is_some_and(|v| v.causality == Causality::Input && v.ty == Ty::Float64) || self.spec.states.contains(&vr);
+            if !ok {
+                return match self.spec.var(vr) {
+                    None => err(format!("{fname}: unknown value reference {vr}")),
+                    Some(v) => err(format!("{fname}: `{}` is not a known of the derivatives (the Float64 inputs and the continuous states)", v.name)),
+                };
+            }
+        }
+        Ok(())
+    }
+
+    /// Exact partial derivatives (FMI 3.0.2, 2.2.12; FMI 2.0.4, 2.1.9) from the model's
+    /// matrices: `out` = J `seed` for the `unknowns` with respect to the `knowns`, after the
+    /// argument checks. `fname` names the call (and says whether the adjoint is asked for).
+    pub fn directional_derivative(&mut self, fname: &str, unknowns: &[u32], knowns: &[u32], seed: &[f64], out: &mut [f64]) -> CallResult<()> {
+        self.derivative_args(fname, unknowns, knowns)?;
+        self.ensure_prepared()?;
+        self.store.continuous_time = self.mode == Mode::ContinuousTime;
+        self.model.directional_derivative(&self.store, self.time, knowns, seed, unknowns, out).or_else(|m| err(format!("{fname}: {m}")))
     }
 
     pub fn reset(&mut self) {
@@ -394,6 +610,7 @@ impl Instance {
             magic: STATE_MAGIC,
             token: self.spec.instantiation_token,
             mode: self.mode,
+            failed: false,
             time: self.time,
             start_time: self.start_time,
             stop_time: self.stop_time,
@@ -428,7 +645,7 @@ impl Instance {
         let mut w = Writer::new();
         w.buf.extend_from_slice(codec::MAGIC);
         w.str(s.token);
-        w.bool(s.mode == Mode::Fatal);
+        w.bool(s.failed);
         w.buf.push(s.mode.code());
         w.f64(s.time);
         w.f64(s.start_time);
@@ -456,7 +673,7 @@ impl Instance {
             if token != self.spec.instantiation_token {
                 return Err(format!("the serialized state belongs to another FMU (token {token})"));
             }
-            let _fatal = r.bool()?;
+            let failed = r.bool()?;
             let mode = Mode::from_code(r.u8()?).ok_or("serialized FMU state is corrupt (mode)")?;
             let time = r.f64()?;
             let start_time = r.f64()?;
@@ -484,6 +701,7 @@ impl Instance {
                 magic: STATE_MAGIC,
                 token: self.spec.instantiation_token,
                 mode,
+                failed,
                 time,
                 start_time,
                 stop_time: if has_stop { Some(stop) } else { None },

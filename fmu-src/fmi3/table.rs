@@ -2,6 +2,8 @@
 //! states in which it may be called and the interface types that provide it (FMI 3.0, sections
 //! 2.3 "State Machine and Semantics", 3.2 "Model Exchange" and 4.2 "Co-Simulation").
 
+use crate::fmu::c_abi::{find_rule, r};
+pub use crate::fmu::c_abi::{Rule, BOTH, CS, ME};
 use std::fmt;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -70,22 +72,8 @@ pub const CONF: u16 = 32;
 pub const TERM: u16 = 64;
 pub const ANY: u16 = INST | INIT | EVENT | CONT | STEP | CONF | TERM;
 
-/// Which interface types provide a function.
-pub const ME: u8 = 1;
-pub const CS: u8 = 2;
-pub const BOTH: u8 = ME | CS;
 /// Scheduled Execution only: no FMU of this library provides it.
 pub const SE: u8 = 4;
-
-pub struct Rule {
-    pub name: &'static str,
-    pub states: u16,
-    pub ifaces: u8,
-}
-
-const fn r(name: &'static str, states: u16, ifaces: u8) -> Rule {
-    Rule { name, states, ifaces }
-}
 
 const GET: u16 = INST | INIT | EVENT | CONT | STEP | TERM;
 const SET: u16 = INST | INIT | EVENT | CONT | STEP | CONF;
@@ -168,5 +156,5 @@ pub static RULES: &[Rule] = &[
 ];
 
 pub fn rule(name: &str) -> &'static Rule {
-    RULES.iter().find(|r| r.name == name).unwrap_or_else(|| panic!("no rule for {name}"))
+    find_rule(RULES, name)
 }
