@@ -8,6 +8,9 @@
 
 #![allow(clippy::missing_safety_doc)]
 
+mod common;
+
+use common::{expect_error, inputs, Inst, Log, StateFns, DISCARD, ERROR, OK};
 use sdrelay::fmu::fmi2::api::*;
 use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp, relay_station as rs};
 use std::collections::BTreeSet;
@@ -15,18 +18,20 @@ use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
 use std::sync::Mutex;
 
-const OK: i32 = 0;
-const DISCARD: i32 = 2;
-const ERROR: i32 = 3;
-
-struct Log(Mutex<Vec<(i32, String)>>);
+const STATE_FNS: StateFns = StateFns {
+    get: fmi2GetFMUstate,
+    set: fmi2SetFMUstate,
+    free: fmi2FreeFMUstate,
+    size: fmi2SerializedFMUstateSize,
+    serialize: fmi2SerializeFMUstate,
+    deserialize: fmi2DeSerializeFMUstate,
+};
 
 /// The test's fmi2CallbackLogger. The type is C-variadic, which stable Rust cannot define; the
 /// FMU passes no variadic arguments (its message is the text with every '%' doubled), so a
 /// function of the five fixed arguments is called correctly.
 unsafe extern "C" fn logger(env: *mut c_void, _name: *const c_char, status: i32, _cat: *const c_char, msg: *const c_char) {
-    let log = &*(env as *const Log);
-    log.0.lock().unwrap().push((status, CStr::from_ptr(msg).to_string_lossy().replace("%%", "%")));
+    Log::from_env(env).push(status, CStr::from_ptr(msg).to_string_lossy().replace("%%", "%"));
 }
 
 type FixedLogger = unsafe extern "C" fn(*mut c_void, *const c_char, i32, *const c_char, *const c_char);
@@ -45,18 +50,6 @@ enum St {
 
 const ALL_STATES: [St; 7] = [St::Instantiated, St::Initialization, St::Event, St::ContinuousTime, St::StepComplete, St::Terminated, St::Error];
 
-struct Inst {
-    p: *mut c_void,
-    log: Box<Log>,
-    _functions: Box<CallbackFunctions>,
-}
-
-impl Drop for Inst {
-    fn drop(&mut self) {
-        unsafe { fmi2FreeInstance(self.p) };
-    }
-}
-
 fn callbacks(log: &Log) -> Box<CallbackFunctions> {
     Box::new(CallbackFunctions {
         // SAFETY: see `logger`
@@ -64,59 +57,52 @@ fn callbacks(log: &Log) -> Box<CallbackFunctions> {
         allocate_memory: None,
         free_memory: None,
         step_finished: None,
-        component_environment: log as *const Log as *mut c_void,
+        component_environment: log.env(),
     })
 }
 
-impl Inst {
-    fn new(spec: &'static sdrelay::fmu::fmi3::spec::ModelSpec, me: bool) -> Inst {
-        let log = Box::new(Log(Mutex::new(vec![])));
-        let functions = callbacks(&log);
-        let tok = CString::new(spec.instantiation_token).unwrap();
-        let p = unsafe { fmi2Instantiate(c"conformance".as_ptr(), if me { 0 } else { 1 }, tok.as_ptr(), null(), &*functions, 0, 0) };
-        assert!(!p.is_null(), "{:?}", log.0.lock().unwrap());
-        Inst { p, log, _functions: functions }
-    }
-    fn last_log(&self) -> String {
-        self.log.0.lock().unwrap().last().map(|m| m.1.clone()).unwrap_or_default()
-    }
-    fn n_logs(&self) -> usize {
-        self.log.0.lock().unwrap().len()
-    }
-    /// A fresh RelayStation instance driven into `st`; None when the interface type has no such
-    /// state.
-    fn in_state(me: bool, st: St) -> Option<Inst> {
-        let i = Inst::new(&rs::SPEC, me);
-        unsafe {
-            let go = |s: i32| assert_eq!(s, OK, "driving to {st:?}: {}", i.last_log());
-            if st == St::Instantiated {
-                return Some(i);
-            }
-            go(fmi2SetupExperiment(i.p, 0, 0.0, 0.0, 0, 0.0));
-            go(fmi2EnterInitializationMode(i.p));
-            if st == St::Initialization {
-                return Some(i);
-            }
-            go(fmi2ExitInitializationMode(i.p));
-            match (me, st) {
-                (true, St::Event) | (false, St::StepComplete) => {}
-                (true, St::ContinuousTime) => go(fmi2EnterContinuousTimeMode(i.p)),
-                (_, St::Terminated) => go(fmi2Terminate(i.p)),
-                (_, St::Error) => {
-                    // a diverging state (ME) or input (CS): an error that is not a refused call
-                    if me {
-                        go(fmi2EnterContinuousTimeMode(i.p));
-                        assert_eq!(fmi2SetContinuousStates(i.p, [f64::NAN; 6].as_ptr(), 6), ERROR);
-                    } else {
-                        assert_eq!(fmi2SetReal(i.p, &rs::V_I, 1, &f64::NAN), OK);
-                        assert_eq!(fmi2DoStep(i.p, 0.0, 0.25, 1), ERROR);
-                    }
-                }
-                _ => return None,
-            }
+/// An instance of `spec`, Model Exchange (`me`) or Co-Simulation.
+fn instantiate(spec: &'static sdrelay::fmu::fmi3::spec::ModelSpec, me: bool) -> Inst {
+    let log = Box::<Log>::default();
+    let functions = callbacks(&log);
+    let tok = CString::new(spec.instantiation_token).unwrap();
+    let p = unsafe { fmi2Instantiate(c"conformance".as_ptr(), if me { 0 } else { 1 }, tok.as_ptr(), null(), &*functions, 0, 0) };
+    Inst::new(p, log, fmi2FreeInstance, Some(functions))
+}
+
+/// A fresh RelayStation instance driven into `st`; None when the interface type has no such
+/// state.
+fn in_state(me: bool, st: St) -> Option<Inst> {
+    let i = instantiate(&rs::SPEC, me);
+    unsafe {
+        let go = |s: i32| assert_eq!(s, OK, "driving to {st:?}: {}", i.last_log());
+        if st == St::Instantiated {
+            return Some(i);
         }
-        Some(i)
+        go(fmi2SetupExperiment(i.p, 0, 0.0, 0.0, 0, 0.0));
+        go(fmi2EnterInitializationMode(i.p));
+        if st == St::Initialization {
+            return Some(i);
+        }
+        go(fmi2ExitInitializationMode(i.p));
+        match (me, st) {
+            (true, St::Event) | (false, St::StepComplete) => {}
+            (true, St::ContinuousTime) => go(fmi2EnterContinuousTimeMode(i.p)),
+            (_, St::Terminated) => go(fmi2Terminate(i.p)),
+            (_, St::Error) => {
+                // a diverging state (ME) or input (CS): an error that is not a refused call
+                if me {
+                    go(fmi2EnterContinuousTimeMode(i.p));
+                    assert_eq!(fmi2SetContinuousStates(i.p, [f64::NAN; 6].as_ptr(), 6), ERROR);
+                } else {
+                    assert_eq!(fmi2SetReal(i.p, &rs::V_I, 1, &f64::NAN), OK);
+                    assert_eq!(fmi2DoStep(i.p, 0.0, 0.25, 1), ERROR);
+                }
+            }
+            _ => return None,
+        }
     }
+    Some(i)
 }
 
 /// The standard's allowed calls per state (FMI 2.0.4: the Model Exchange table of 3.2.3 and the
@@ -227,12 +213,13 @@ fn event_info() -> EventInfo {
 unsafe fn invoke(name: &str, p: *mut c_void) -> i32 {
     let mut f64b = [0.0f64; 8];
     let mut ib = [0 as c_int; 8];
-    let mut usz = 0usize;
     let mut strs = [null::<c_char>(); 2];
     let x0 = [0.0f64; 6];
     let one = [0.5f64];
-    let mut st: *mut c_void = null_mut();
     let mut info = event_info();
+    if let Some(s) = STATE_FNS.invoke(name, p) {
+        return s;
+    }
     match name {
         "fmi2SetDebugLogging" => fmi2SetDebugLogging(p, 1, 0, null()),
         "fmi2SetupExperiment" => fmi2SetupExperiment(p, 0, 0.0, 0.0, 0, 0.0),
@@ -248,41 +235,6 @@ unsafe fn invoke(name: &str, p: *mut c_void) -> i32 {
         "fmi2SetInteger" => fmi2SetInteger(p, null(), 0, null()),
         "fmi2SetBoolean" => fmi2SetBoolean(p, null(), 0, null()),
         "fmi2SetString" => fmi2SetString(p, null(), 0, null()),
-        "fmi2GetFMUstate" => {
-            let s = fmi2GetFMUstate(p, &mut st);
-            if s == OK {
-                assert_eq!(fmi2FreeFMUstate(p, &mut st), OK);
-            }
-            s
-        }
-        "fmi2SetFMUstate" | "fmi2SerializedFMUstateSize" | "fmi2SerializeFMUstate" | "fmi2DeSerializeFMUstate" | "fmi2FreeFMUstate" => {
-            // the snapshot is taken first (legal in every state)
-            assert_eq!(fmi2GetFMUstate(p, &mut st), OK);
-            let s = match name {
-                "fmi2SetFMUstate" => fmi2SetFMUstate(p, st),
-                "fmi2SerializedFMUstateSize" => fmi2SerializedFMUstateSize(p, st, &mut usz),
-                "fmi2FreeFMUstate" => fmi2FreeFMUstate(p, &mut st),
-                _ => {
-                    assert_eq!(fmi2SerializedFMUstateSize(p, st, &mut usz), OK);
-                    let mut buf = vec![0u8; usz];
-                    let s = fmi2SerializeFMUstate(p, st, buf.as_mut_ptr(), usz);
-                    if name == "fmi2SerializeFMUstate" || s != OK {
-                        s
-                    } else {
-                        let mut st2 = null_mut();
-                        let s = fmi2DeSerializeFMUstate(p, buf.as_ptr(), usz, &mut st2);
-                        if s == OK {
-                            fmi2FreeFMUstate(p, &mut st2);
-                        }
-                        s
-                    }
-                }
-            };
-            if !st.is_null() {
-                fmi2FreeFMUstate(p, &mut st);
-            }
-            s
-        }
         "fmi2GetDirectionalDerivative" => fmi2GetDirectionalDerivative(p, &rs::Y_I, 1, &rs::V_I, 1, one.as_ptr(), f64b.as_mut_ptr()),
         "fmi2EnterEventMode" => fmi2EnterEventMode(p),
         "fmi2NewDiscreteStates" => fmi2NewDiscreteStates(p, &mut info),
@@ -319,39 +271,33 @@ fn all_functions() -> Vec<&'static str> {
 fn every_function_in_every_state_follows_the_standard() {
     let mut checked = 0;
     for me in [true, false] {
-        for st in ALL_STATES {
-            if Inst::in_state(me, st).is_none() {
-                continue;
+        let legal = |st: St, name: &str| {
+            let iface_ok = if me { !CS_ONLY.contains(&name) } else { !ME_ONLY.contains(&name) };
+            iface_ok && allowed(me, st).contains(name)
+        };
+        // after an illegal call the calls of the state still work
+        let still_works = |st: St, i: &Inst, name: &str| unsafe {
+            if st != St::Instantiated {
+                let mut y = 0.0;
+                assert_eq!(fmi2GetReal(i.p, &rs::U_I, 1, &mut y), OK, "me={me} {st:?} after {name}: {}", i.last_log());
             }
-            let ok_here = allowed(me, st);
-            for name in all_functions() {
-                let i = Inst::in_state(me, st).unwrap();
-                let iface_ok = if me { !CS_ONLY.contains(&name) } else { !ME_ONLY.contains(&name) };
-                let legal = iface_ok && ok_here.contains(name);
-                let before = i.n_logs();
-                let s = unsafe { invoke(name, i.p) };
-                let msg = i.last_log();
-                if legal {
-                    assert!(!msg.contains("illegal call") && !msg.contains("not available"), "me={me} {st:?} {name}: legal call refused: {msg}");
-                    assert!(s == OK || (s >= DISCARD && i.n_logs() > before), "me={me} {st:?} {name}: status {s} without a message");
-                } else {
-                    assert_eq!(s, ERROR, "me={me} {st:?} {name}: illegal call returned {s}");
-                    assert!(i.n_logs() > before && (msg.contains("illegal call") || msg.contains("not available")), "me={me} {st:?} {name}: {msg}");
-                    // an illegal call leaves the state untouched: the calls of the state still work
-                    if st != St::Instantiated {
-                        let mut y = 0.0;
-                        assert_eq!(unsafe { fmi2GetReal(i.p, &rs::U_I, 1, &mut y) }, OK, "me={me} {st:?} after {name}: {}", i.last_log());
-                    }
-                    if st == St::ContinuousTime {
-                        assert_eq!(unsafe { fmi2SetTime(i.p, 0.1) }, OK, "{}", i.last_log());
-                    }
-                    if st == St::StepComplete {
-                        assert_eq!(unsafe { fmi2DoStep(i.p, 0.0, 0.25, 1) }, OK, "{}", i.last_log());
-                    }
-                }
-                checked += 1;
+            if st == St::ContinuousTime {
+                assert_eq!(fmi2SetTime(i.p, 0.1), OK, "{}", i.last_log());
             }
-        }
+            if st == St::StepComplete {
+                assert_eq!(fmi2DoStep(i.p, 0.0, 0.25, 1), OK, "{}", i.last_log());
+            }
+        };
+        let what = format!("me={me}");
+        checked += common::check_state_table(
+            &what,
+            &ALL_STATES,
+            &all_functions(),
+            &|st| in_state(me, st),
+            &legal,
+            &|name, p| unsafe { invoke(name, p) },
+            &still_works,
+        );
     }
     // ME: 6 states, CS: 5 states, 40 functions each
     assert_eq!(checked, 11 * 40);
@@ -410,11 +356,6 @@ fn instantiate_refuses_bad_arguments() {
     assert!(msgs[3].1.contains("fmuType = 7"));
     assert!(msgs[4].1.contains("does not provide Model Exchange"));
     assert!(msgs[5].1.contains("unknown fmuGUID"));
-}
-
-fn expect_error(i: &Inst, s: i32, needle: &str) {
-    assert_eq!(s, ERROR, "expected an error containing {needle:?}; log: {}", i.last_log());
-    assert!(i.last_log().contains(needle), "{:?} not in {:?}", needle, i.last_log());
 }
 
 #[test]
@@ -502,13 +443,13 @@ fn argument_checks() {
             ("not provided (canInterpolateInputs = false)", Box::new(|p| fmi2SetRealInputDerivatives(p, &rs::V_I, 1, [1].as_ptr(), [1.0].as_ptr()))),
         ];
         for (needle, f) in &cases {
-            let i = Inst::new(&rs::SPEC, needle.contains("nx = 5"));
-            let i = if needle.contains("canInterpolateInputs") { Inst::new(&rs::SPEC, false) } else { i };
+            let i = instantiate(&rs::SPEC, needle.contains("nx = 5"));
+            let i = if needle.contains("canInterpolateInputs") { instantiate(&rs::SPEC, false) } else { i };
             expect_error(&i, f(i.p), needle);
         }
         // an invalid parameter: fmi2Error in fmi2ExitInitializationMode, then the Error state,
         // from which fmi2Reset brings the instance back
-        let i = Inst::new(&rs::SPEC, false);
+        let i = instantiate(&rs::SPEC, false);
         assert_eq!(fmi2SetReal(i.p, &rs::A2, 1, &f64::NAN), OK);
         assert_eq!(fmi2EnterInitializationMode(i.p), OK);
         expect_error(&i, fmi2ExitInitializationMode(i.p), "a2");
@@ -531,11 +472,6 @@ fn argument_checks() {
 // ---------------------------------------------------------------------------------------------
 // Runs through the C calls
 
-/// The value of input j at step k (n inputs).
-fn inputs(k: usize, n: usize) -> Vec<f64> {
-    (0..n).map(|j| (0.37 * k as f64 + j as f64).sin() * if j >= 2 { 0.1 } else { 1.0 }).collect()
-}
-
 fn get(i: &Inst, vrs: &[u32]) -> Vec<f64> {
     let mut v = vec![0.0; vrs.len()];
     assert_eq!(unsafe { fmi2GetReal(i.p, vrs.as_ptr(), vrs.len(), v.as_mut_ptr()) }, OK, "{}", i.last_log());
@@ -549,7 +485,7 @@ fn set(i: &Inst, vrs: &[u32], x: &[f64]) {
 /// A Co-Simulation run of `spec` (inputs `ins` from `input`, outputs `outs` after each step),
 /// with `hook(k, instance)` called before step k; returns the output bits.
 fn cs_run(spec: &'static sdrelay::fmu::fmi3::spec::ModelSpec, ins: &[u32], outs: &[u32], stop: Option<f64>, hook: &dyn Fn(usize, &Inst)) -> Vec<u64> {
-    let i = Inst::new(spec, false);
+    let i = instantiate(spec, false);
     let mut bits = vec![];
     unsafe {
         assert_eq!(fmi2SetupExperiment(i.p, 0, 0.0, 0.0, stop.is_some() as c_int, stop.unwrap_or(0.0)), OK);
@@ -605,6 +541,18 @@ fn refused_calls_leave_the_run_unchanged() {
             }),
         ),
         (
+            // a variable the state does not let the importer set: refused, not an error of the
+            // instance (the 2.0 and 3.0 layers alike)
+            "a fixed parameter in stepComplete",
+            Box::new(|k, i| {
+                if k == 4 {
+                    expect_error(i, unsafe { fmi2SetReal(i.p, &rs::A2, 1, &500.0) }, "is a fixed parameter");
+                    expect_error(i, unsafe { fmi2SetInteger(i.p, &rs::N, 1, &8) }, "it cannot be set in Step Mode");
+                    expect_error(i, unsafe { fmi2SetReal(i.p, &rs::U_I, 1, &1.0) }, "is an output");
+                }
+            }),
+        ),
+        (
             "a call in the wrong state",
             Box::new(|k, i| {
                 if k == 9 {
@@ -620,7 +568,7 @@ fn refused_calls_leave_the_run_unchanged() {
 
 #[test]
 fn model_exchange_refuses_results_past_stop_time() {
-    let i = Inst::new(&rs::SPEC, true);
+    let i = instantiate(&rs::SPEC, true);
     unsafe {
         assert_eq!(fmi2SetupExperiment(i.p, 0, 0.0, 0.0, 1, 2.0), OK);
         assert_eq!(fmi2EnterInitializationMode(i.p), OK);
@@ -654,23 +602,12 @@ fn fmu_state_serialization_round_trips_exactly() {
     let saved = Mutex::new(vec![]);
     let hook = |k: usize, i: &Inst| unsafe {
         if k == 10 {
-            let mut st = null_mut();
-            assert_eq!(fmi2GetFMUstate(i.p, &mut st), OK);
-            let mut n = 0;
-            assert_eq!(fmi2SerializedFMUstateSize(i.p, st, &mut n), OK);
-            let mut buf = vec![0u8; n];
-            assert_eq!(fmi2SerializeFMUstate(i.p, st, buf.as_mut_ptr(), n), OK);
-            assert_eq!(fmi2FreeFMUstate(i.p, &mut st), OK);
-            *saved.lock().unwrap() = buf;
+            *saved.lock().unwrap() = STATE_FNS.serialized(i.p);
             for j in 0..4 {
                 set(i, &ins, &[9.0, -9.0]);
                 assert_eq!(fmi2DoStep(i.p, (10 + j) as f64 * 0.25, 0.25, 1), OK);
             }
-            let buf = saved.lock().unwrap();
-            let mut st2 = null_mut();
-            assert_eq!(fmi2DeSerializeFMUstate(i.p, buf.as_ptr(), buf.len(), &mut st2), OK, "{}", i.last_log());
-            assert_eq!(fmi2SetFMUstate(i.p, st2), OK);
-            assert_eq!(fmi2FreeFMUstate(i.p, &mut st2), OK);
+            assert_eq!(STATE_FNS.restore_serialized(i.p, &saved.lock().unwrap()), OK, "{}", i.last_log());
         }
     };
     assert_eq!(cs_run(&rs::SPEC, &ins, &outs, None, &hook), clean);
@@ -730,7 +667,7 @@ fn directional_derivatives_match_finite_differences_and_the_model_structure() {
         let mut pattern: BTreeMap<u32, BTreeSet<u32>> = BTreeMap::new();
         for (ci, config) in configs.iter().enumerate() {
             for event in [false, true] {
-                let i = Inst::new(spec, me);
+                let i = instantiate(spec, me);
                 unsafe {
                     for (vr, x) in config.iter() {
                         // the parameters of RelayStation have the same references in every FMU
@@ -798,44 +735,93 @@ fn directional_derivatives_match_finite_differences_and_the_model_structure() {
     assert!(checked > 500, "{checked}");
 }
 
-/// Central differences of the unknowns (fmi2GetReal) in the knowns, each from the same FMU
-/// state. The model is affine in the knowns: a large step is exact but for rounding.
+/// Central differences of the unknowns (fmi2GetReal) in the knowns (inputs and states), each
+/// from the same FMU state.
 fn fd_jacobian(i: &Inst, unknowns: &[u32], knowns: &[u32], states: &[u32]) -> Vec<Vec<f64>> {
-    let mut j = vec![vec![0.0; knowns.len()]; unknowns.len()];
-    let mut snap = null_mut();
     let mut x0 = vec![0.0; states.len()];
-    unsafe {
-        assert_eq!(fmi2GetFMUstate(i.p, &mut snap), OK);
-        if !states.is_empty() {
-            assert_eq!(fmi2GetContinuousStates(i.p, x0.as_mut_ptr(), x0.len()), OK);
-        }
-        let h = 0.5;
-        for (k, kn) in knowns.iter().enumerate() {
-            let mut val = [vec![], vec![]];
-            for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
-                assert_eq!(fmi2SetFMUstate(i.p, snap), OK);
-                if let Some(s) = states.iter().position(|x| x == kn) {
-                    let mut x = x0.clone();
-                    x[s] += sign * h;
-                    // states are set in Continuous-Time Mode; at an event, go there and back
-                    let in_event = fmi2SetContinuousStates(i.p, x.as_ptr(), x.len()) != OK;
-                    if in_event {
-                        assert_eq!(fmi2EnterContinuousTimeMode(i.p), OK);
-                        assert_eq!(fmi2SetContinuousStates(i.p, x.as_ptr(), x.len()), OK);
-                        assert_eq!(fmi2EnterEventMode(i.p), OK);
-                    }
-                } else {
-                    let v = get(i, &[*kn])[0];
-                    set(i, &[*kn], &[v + sign * h]);
-                }
-                val[side] = get(i, unknowns);
-            }
-            for u in 0..unknowns.len() {
-                j[u][k] = (val[0][u] - val[1][u]) / (2.0 * h);
-            }
-        }
-        assert_eq!(fmi2SetFMUstate(i.p, snap), OK);
-        assert_eq!(fmi2FreeFMUstate(i.p, &mut snap), OK);
+    if !states.is_empty() {
+        assert_eq!(unsafe { fmi2GetContinuousStates(i.p, x0.as_mut_ptr(), x0.len()) }, OK);
     }
-    j
+    let perturb = |k: usize, delta: f64| unsafe {
+        if let Some(s) = states.iter().position(|x| *x == knowns[k]) {
+            let mut x = x0.clone();
+            x[s] += delta;
+            // states are set in Continuous-Time Mode; at an event, go there and back
+            let in_event = fmi2SetContinuousStates(i.p, x.as_ptr(), x.len()) != OK;
+            if in_event {
+                assert_eq!(fmi2EnterContinuousTimeMode(i.p), OK);
+                assert_eq!(fmi2SetContinuousStates(i.p, x.as_ptr(), x.len()), OK);
+                assert_eq!(fmi2EnterEventMode(i.p), OK);
+            }
+        } else {
+            let v = get(i, &[knowns[k]])[0];
+            set(i, &[knowns[k]], &[v + delta]);
+        }
+    };
+    unsafe { STATE_FNS.central_differences(i.p, knowns.len(), &perturb, &|| get(i, unknowns)) }
+}
+
+/// fmi2NewDiscreteStates reports valuesOfContinuousStatesChanged where the derivatives jump (a
+/// new u_d, the delayed u_d switching), and only there, as the 3.0 layer does: integrators that
+/// reinitialise only on the flag (Reference-FMUs fmusim with CVode) follow the jumps.
+#[test]
+fn new_discrete_states_flags_derivative_jumps_for_integrator_restarts() {
+    let i = in_state(true, St::Event).unwrap();
+    let to_event_at = |t: f64| unsafe {
+        assert_eq!(fmi2EnterContinuousTimeMode(i.p), OK);
+        assert_eq!(fmi2SetTime(i.p, t), OK);
+        assert_eq!(fmi2EnterEventMode(i.p), OK);
+    };
+    let states = || unsafe {
+        let (mut x, mut dx) = (vec![0.0; 6], vec![0.0; 6]);
+        assert_eq!(fmi2GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
+        assert_eq!(fmi2GetDerivatives(i.p, dx.as_mut_ptr(), 6), OK);
+        (x, dx)
+    };
+    let update = || {
+        let mut info = event_info();
+        assert_eq!(unsafe { fmi2NewDiscreteStates(i.p, &mut info) }, OK, "{}", i.last_log());
+        assert_eq!((info.newDiscreteStatesNeeded, info.terminateSimulation, info.nominalsOfContinuousStatesChanged), (0, 0, 0));
+        (info.valuesOfContinuousStatesChanged != 0, info.nextEventTimeDefined != 0, info.nextEventTime)
+    };
+    common::check_derivative_jump_flags(&|v| set(&i, &[rs::V_I], &[v]), &to_event_at, &states, &update);
+}
+
+/// An FMU state taken in the Error state restores the Error state (FMI 2.0.4, 2.1.3: the
+/// simulation "cannot be continued" after fmi2Error; a restart is from a state taken "in
+/// non-erroneous state"), also through serialization into a fresh instance; a state taken
+/// before the error restores a run that goes on.
+#[test]
+fn fmu_state_of_the_error_state_restores_the_error_state() {
+    for me in [false, true] {
+        let good = in_state(me, if me { St::Event } else { St::StepComplete }).unwrap();
+        let good_state = unsafe { STATE_FNS.serialized(good.p) };
+        let failed = in_state(me, St::Error).unwrap();
+        let bytes = unsafe { STATE_FNS.serialized(failed.p) };
+        let mut y = 0.0;
+        for target in [&failed, &good] {
+            assert_eq!(unsafe { STATE_FNS.restore_serialized(target.p, &bytes) }, OK, "{}", target.last_log());
+            // the Error state: values can be read, the run cannot go on
+            assert_eq!(unsafe { fmi2GetReal(target.p, &rs::U_I, 1, &mut y) }, OK);
+            let s = unsafe {
+                if me {
+                    fmi2EnterContinuousTimeMode(target.p)
+                } else {
+                    fmi2DoStep(target.p, 0.0, 0.25, 1)
+                }
+            };
+            expect_error(target, s, "illegal call in state Error");
+            expect_error(target, unsafe { fmi2Terminate(target.p) }, "illegal call in state Error");
+        }
+        // back to the state before the error: the run goes on
+        assert_eq!(unsafe { STATE_FNS.restore_serialized(failed.p, &good_state) }, OK, "{}", failed.last_log());
+        let s = unsafe {
+            if me {
+                fmi2EnterContinuousTimeMode(failed.p)
+            } else {
+                fmi2DoStep(failed.p, 0.0, 0.25, 1)
+            }
+        };
+        assert_eq!(s, OK, "me={me}: {}", failed.last_log());
+    }
 }

@@ -8,21 +8,27 @@
 
 #![allow(clippy::missing_safety_doc)]
 
+mod common;
+
+use common::{expect_error, expect_refused, Inst, Log, StateFns, ERROR, OK};
 use sdrelay::fmu::fmi3::api::*;
 use sdrelay::fmu::models::specs::{relay_station as rs, relay_station_clocked as rc};
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
-use std::sync::Mutex;
+use std::sync::LazyLock;
 
-const OK: i32 = 0;
-const ERROR: i32 = 3;
-
-struct Log(Mutex<Vec<(i32, String)>>);
+const STATE_FNS: StateFns = StateFns {
+    get: fmi3GetFMUState,
+    set: fmi3SetFMUState,
+    free: fmi3FreeFMUState,
+    size: fmi3SerializedFMUStateSize,
+    serialize: fmi3SerializeFMUState,
+    deserialize: fmi3DeserializeFMUState,
+};
 
 unsafe extern "C" fn logger(env: *mut c_void, status: i32, _cat: *const c_char, msg: *const c_char) {
-    let log = &*(env as *const Log);
-    log.0.lock().unwrap().push((status, CStr::from_ptr(msg).to_string_lossy().into_owned()));
+    Log::from_env(env).push(status, CStr::from_ptr(msg).to_string_lossy().into_owned());
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -45,81 +51,63 @@ enum Kind {
     CsEvent,
 }
 
-struct Inst {
-    p: *mut c_void,
-    log: Box<Log>,
-}
-
-impl Drop for Inst {
-    fn drop(&mut self) {
-        unsafe { fmi3FreeInstance(self.p) };
-    }
-}
-
-impl Inst {
-    fn new(kind: Kind) -> Inst {
-        let log = Box::new(Log(Mutex::new(vec![])));
-        let env = &*log as *const Log as *mut c_void;
-        let name = c"conformance";
-        let p = unsafe {
-            match kind {
-                Kind::Me => {
-                    let tok = CString::new(rs::SPEC.instantiation_token).unwrap();
-                    fmi3InstantiateModelExchange(name.as_ptr(), tok.as_ptr(), null(), 0, 0, env, Some(logger))
-                }
-                Kind::Cs | Kind::CsEvent => {
-                    let spec = if kind == Kind::Cs { &rs::SPEC } else { &rc::SPEC };
-                    let tok = CString::new(spec.instantiation_token).unwrap();
-                    fmi3InstantiateCoSimulation(
-                        name.as_ptr(),
-                        tok.as_ptr(),
-                        null(),
-                        0,
-                        0,
-                        (kind == Kind::CsEvent) as u8,
-                        0,
-                        null(),
-                        0,
-                        env,
-                        Some(logger),
-                        null_mut(),
-                    )
-                }
+/// A fresh instance of `kind`.
+fn new_inst(kind: Kind) -> Inst {
+    let log = Box::<Log>::default();
+    let env = log.env();
+    let name = c"conformance";
+    let p = unsafe {
+        match kind {
+            Kind::Me => {
+                let tok = CString::new(rs::SPEC.instantiation_token).unwrap();
+                fmi3InstantiateModelExchange(name.as_ptr(), tok.as_ptr(), null(), 0, 0, env, Some(logger))
             }
-        };
-        assert!(!p.is_null());
-        Inst { p, log }
-    }
-    fn last_log(&self) -> String {
-        self.log.0.lock().unwrap().last().map(|m| m.1.clone()).unwrap_or_default()
-    }
-    fn n_logs(&self) -> usize {
-        self.log.0.lock().unwrap().len()
-    }
-    /// A fresh instance driven into `st`; None when the interface type has no such state.
-    fn in_state(kind: Kind, st: St) -> Option<Inst> {
-        let i = Inst::new(kind);
-        unsafe {
-            let go = |s: i32| assert_eq!(s, OK, "driving to {st:?}: {}", i.last_log());
-            if st == St::Instantiated {
-                return Some(i);
-            }
-            go(fmi3EnterInitializationMode(i.p, 0, 0.0, 0.0, 0, 0.0));
-            if st == St::Initialization {
-                return Some(i);
-            }
-            go(fmi3ExitInitializationMode(i.p));
-            match (kind, st) {
-                (Kind::Me, St::Event) | (Kind::CsEvent, St::Event) => {}
-                (Kind::Me, St::ContinuousTime) => go(fmi3EnterContinuousTimeMode(i.p)),
-                (Kind::Cs, St::Step) => {}
-                (Kind::CsEvent, St::Step) => go(fmi3EnterStepMode(i.p)),
-                (_, St::Terminated) => go(fmi3Terminate(i.p)),
-                _ => return None,
+            Kind::Cs | Kind::CsEvent => {
+                let spec = if kind == Kind::Cs { &rs::SPEC } else { &rc::SPEC };
+                let tok = CString::new(spec.instantiation_token).unwrap();
+                fmi3InstantiateCoSimulation(
+                    name.as_ptr(),
+                    tok.as_ptr(),
+                    null(),
+                    0,
+                    0,
+                    (kind == Kind::CsEvent) as u8,
+                    0,
+                    null(),
+                    0,
+                    env,
+                    Some(logger),
+                    null_mut(),
+                )
             }
         }
-        Some(i)
+    };
+    Inst::new(p, log, fmi3FreeInstance, None)
+}
+
+/// A fresh instance driven into `st`; None when the interface type has no such state.
+fn in_state(kind: Kind, st: St) -> Option<Inst> {
+    let i = new_inst(kind);
+    unsafe {
+        let go = |s: i32| assert_eq!(s, OK, "driving to {st:?}: {}", i.last_log());
+        if st == St::Instantiated {
+            return Some(i);
+        }
+        go(fmi3EnterInitializationMode(i.p, 0, 0.0, 0.0, 0, 0.0));
+        if st == St::Initialization {
+            return Some(i);
+        }
+        go(fmi3ExitInitializationMode(i.p));
+        match (kind, st) {
+            (Kind::Me, St::Event) | (Kind::CsEvent, St::Event) => {}
+            (Kind::Me, St::ContinuousTime) => go(fmi3EnterContinuousTimeMode(i.p)),
+            (Kind::Cs, St::Step) => {}
+            (Kind::CsEvent, St::Step) => go(fmi3EnterStepMode(i.p)),
+            (_, St::Terminated) => go(fmi3Terminate(i.p)),
+            _ => return None,
+        }
     }
+    Some(i)
 }
 
 /// The standard's allowed calls, per state (FMI 3.0: 2.3.1 FMU State Settable, 2.3.2
@@ -136,139 +124,85 @@ fn allowed(st: St) -> BTreeSet<&'static str> {
         "fmi3SerializeFMUState",
         "fmi3DeserializeFMUState",
     ];
-    const GET: &[&str] = &[
-        "fmi3GetFloat32",
-        "fmi3GetFloat64",
-        "fmi3GetInt8",
-        "fmi3GetUInt8",
-        "fmi3GetInt16",
-        "fmi3GetUInt16",
-        "fmi3GetInt32",
-        "fmi3GetUInt32",
-        "fmi3GetInt64",
-        "fmi3GetUInt64",
-        "fmi3GetBoolean",
-        "fmi3GetString",
-        "fmi3GetBinary",
-    ];
-    const SET: &[&str] = &[
-        "fmi3SetFloat32",
-        "fmi3SetFloat64",
-        "fmi3SetInt8",
-        "fmi3SetUInt8",
-        "fmi3SetInt16",
-        "fmi3SetUInt16",
-        "fmi3SetInt32",
-        "fmi3SetUInt32",
-        "fmi3SetInt64",
-        "fmi3SetUInt64",
-        "fmi3SetBoolean",
-        "fmi3SetString",
-        "fmi3SetBinary",
-    ];
+    // fmi3Get{Type} and fmi3Set{Type} for every variable type
+    static ACCESSORS: LazyLock<[Vec<&str>; 2]> = LazyLock::new(|| {
+        let types = ["Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Boolean", "String", "Binary"];
+        ["fmi3Get", "fmi3Set"].map(|prefix| types.iter().map(|t| &*String::leak(format!("{prefix}{t}"))).collect())
+    });
+    let [get, set] = &*ACCESSORS;
     const DEPS: &[&str] = &["fmi3GetNumberOfVariableDependencies", "fmi3GetVariableDependencies"];
     const DERIV: &[&str] = &["fmi3GetDirectionalDerivative", "fmi3GetAdjointDerivative"];
     const INITIALIZED: &[&str] = &["fmi3GetNominalsOfContinuousStates", "fmi3Terminate"];
-    let mut s: BTreeSet<&str> = SETTABLE.iter().chain(DEPS).copied().collect();
-    let add = |s: &mut BTreeSet<&str>, l: &[&'static str]| s.extend(l.iter().copied());
-    match st {
-        St::Instantiated => {
-            add(&mut s, GET);
-            add(&mut s, SET);
-            add(
-                &mut s,
-                &["fmi3EnterConfigurationMode", "fmi3GetNumberOfContinuousStates", "fmi3GetNumberOfEventIndicators", "fmi3EnterInitializationMode"],
-            );
-        }
-        St::Initialization => {
-            add(&mut s, GET);
-            add(&mut s, SET);
-            add(&mut s, DERIV);
-            add(
-                &mut s,
-                &[
-                    "fmi3GetContinuousStateDerivatives",
-                    "fmi3GetContinuousStates",
-                    "fmi3GetNominalsOfContinuousStates",
-                    "fmi3GetEventIndicators",
-                    "fmi3GetShiftDecimal",
-                    "fmi3GetShiftFraction",
-                    "fmi3GetIntervalDecimal",
-                    "fmi3GetIntervalFraction",
-                    "fmi3SetShiftDecimal",
-                    "fmi3SetShiftFraction",
-                    "fmi3SetIntervalDecimal",
-                    "fmi3SetIntervalFraction",
-                    "fmi3ExitInitializationMode",
-                ],
-            );
-        }
-        St::Event => {
-            add(&mut s, GET);
-            add(&mut s, SET);
-            add(&mut s, DERIV);
-            add(&mut s, INITIALIZED);
-            add(
-                &mut s,
-                &[
-                    "fmi3SetClock",
-                    "fmi3GetClock",
-                    "fmi3GetIntervalDecimal",
-                    "fmi3GetIntervalFraction",
-                    "fmi3GetContinuousStates",
-                    "fmi3GetContinuousStateDerivatives",
-                    "fmi3GetEventIndicators",
-                    "fmi3GetNumberOfContinuousStates",
-                    "fmi3GetNumberOfEventIndicators",
-                    "fmi3EvaluateDiscreteStates",
-                    "fmi3UpdateDiscreteStates",
-                    "fmi3EnterConfigurationMode",
-                    "fmi3EnterContinuousTimeMode",
-                    "fmi3EnterStepMode",
-                ],
-            );
-        }
-        St::ContinuousTime => {
-            add(&mut s, GET);
-            add(&mut s, SET);
-            add(&mut s, DERIV);
-            add(&mut s, INITIALIZED);
-            add(
-                &mut s,
-                &[
-                    "fmi3SetTime",
-                    "fmi3SetContinuousStates",
-                    "fmi3GetContinuousStates",
-                    "fmi3GetContinuousStateDerivatives",
-                    "fmi3GetEventIndicators",
-                    "fmi3CompletedIntegratorStep",
-                    "fmi3EnterEventMode",
-                ],
-            );
-        }
+    // per state: the groups of calls allowed there and the other calls
+    let (groups, others): (&[&[&str]], &[&str]) = match st {
+        St::Instantiated => (
+            &[get, set],
+            &["fmi3EnterConfigurationMode", "fmi3GetNumberOfContinuousStates", "fmi3GetNumberOfEventIndicators", "fmi3EnterInitializationMode"],
+        ),
+        St::Initialization => (
+            &[get, set, DERIV],
+            &[
+                "fmi3GetContinuousStateDerivatives",
+                "fmi3GetContinuousStates",
+                "fmi3GetNominalsOfContinuousStates",
+                "fmi3GetEventIndicators",
+                "fmi3GetShiftDecimal",
+                "fmi3GetShiftFraction",
+                "fmi3GetIntervalDecimal",
+                "fmi3GetIntervalFraction",
+                "fmi3SetShiftDecimal",
+                "fmi3SetShiftFraction",
+                "fmi3SetIntervalDecimal",
+                "fmi3SetIntervalFraction",
+                "fmi3ExitInitializationMode",
+            ],
+        ),
+        St::Event => (
+            &[get, set, DERIV, INITIALIZED],
+            &[
+                "fmi3SetClock",
+                "fmi3GetClock",
+                "fmi3GetIntervalDecimal",
+                "fmi3GetIntervalFraction",
+                "fmi3GetContinuousStates",
+                "fmi3GetContinuousStateDerivatives",
+                "fmi3GetEventIndicators",
+                "fmi3GetNumberOfContinuousStates",
+                "fmi3GetNumberOfEventIndicators",
+                "fmi3EvaluateDiscreteStates",
+                "fmi3UpdateDiscreteStates",
+                "fmi3EnterConfigurationMode",
+                "fmi3EnterContinuousTimeMode",
+                "fmi3EnterStepMode",
+            ],
+        ),
+        St::ContinuousTime => (
+            &[get, set, DERIV, INITIALIZED],
+            &[
+                "fmi3SetTime",
+                "fmi3SetContinuousStates",
+                "fmi3GetContinuousStates",
+                "fmi3GetContinuousStateDerivatives",
+                "fmi3GetEventIndicators",
+                "fmi3CompletedIntegratorStep",
+                "fmi3EnterEventMode",
+            ],
+        ),
         St::Step => {
-            add(&mut s, GET);
-            add(&mut s, SET);
-            add(&mut s, DERIV);
-            add(&mut s, INITIALIZED);
-            add(&mut s, &["fmi3GetOutputDerivatives", "fmi3DoStep", "fmi3EnterEventMode", "fmi3EnterConfigurationMode"]);
+            (&[get, set, DERIV, INITIALIZED], &["fmi3GetOutputDerivatives", "fmi3DoStep", "fmi3EnterEventMode", "fmi3EnterConfigurationMode"])
         }
-        St::Terminated => {
-            add(&mut s, GET);
-            add(&mut s, DERIV);
-            add(
-                &mut s,
-                &[
-                    "fmi3GetContinuousStateDerivatives",
-                    "fmi3GetContinuousStates",
-                    "fmi3GetNominalsOfContinuousStates",
-                    "fmi3GetEventIndicators",
-                    "fmi3GetOutputDerivatives",
-                ],
-            );
-        }
-    }
-    s
+        St::Terminated => (
+            &[get, DERIV],
+            &[
+                "fmi3GetContinuousStateDerivatives",
+                "fmi3GetContinuousStates",
+                "fmi3GetNominalsOfContinuousStates",
+                "fmi3GetEventIndicators",
+                "fmi3GetOutputDerivatives",
+            ],
+        ),
+    };
+    SETTABLE.iter().chain(DEPS).chain(groups.iter().copied().flatten()).chain(others).copied().collect()
 }
 
 const ME_ONLY: &[&str] = &[
@@ -303,7 +237,9 @@ unsafe fn invoke(name: &str, p: *mut c_void, clocked: bool) -> i32 {
     let (b1, b2, b3, b4, b5) =
         (&mut u8b[1] as *mut u8, &mut u8b[2] as *mut u8, &mut u8b[3] as *mut u8, &mut u8b[4] as *mut u8, &mut u8b[5] as *mut u8);
     let mut t = 0.0f64;
-    let mut st: *mut c_void = null_mut();
+    if let Some(s) = STATE_FNS.invoke(name, p) {
+        return s;
+    }
     match name {
         "fmi3SetDebugLogging" => fmi3SetDebugLogging(p, 1, 0, null()),
         "fmi3EnterInitializationMode" => fmi3EnterInitializationMode(p, 0, 0.0, 0.0, 0, 0.0),
@@ -348,42 +284,6 @@ unsafe fn invoke(name: &str, p: *mut c_void, clocked: bool) -> i32 {
             }
             fmi3GetVariableDependencies(p, md_u, usz.as_mut_ptr(), vrb.as_mut_ptr(), usz[4..].as_mut_ptr(), i32b.as_mut_ptr(), n)
         }
-        "fmi3GetFMUState" => {
-            let s = fmi3GetFMUState(p, &mut st);
-            if s == OK {
-                assert_eq!(fmi3FreeFMUState(p, &mut st), OK);
-            }
-            s
-        }
-        "fmi3SetFMUState" | "fmi3SerializedFMUStateSize" | "fmi3SerializeFMUState" | "fmi3DeserializeFMUState" | "fmi3FreeFMUState" => {
-            // the snapshot is taken first (legal in every state)
-            assert_eq!(fmi3GetFMUState(p, &mut st), OK);
-            let mut n = 0usize;
-            let s = match name {
-                "fmi3SetFMUState" => fmi3SetFMUState(p, st),
-                "fmi3SerializedFMUStateSize" => fmi3SerializedFMUStateSize(p, st, &mut n),
-                "fmi3FreeFMUState" => fmi3FreeFMUState(p, &mut st),
-                _ => {
-                    assert_eq!(fmi3SerializedFMUStateSize(p, st, &mut n), OK);
-                    let mut buf = vec![0u8; n];
-                    let s = fmi3SerializeFMUState(p, st, buf.as_mut_ptr(), n);
-                    if name == "fmi3SerializeFMUState" || s != OK {
-                        s
-                    } else {
-                        let mut st2 = null_mut();
-                        let s = fmi3DeserializeFMUState(p, buf.as_ptr(), n, &mut st2);
-                        if s == OK {
-                            fmi3FreeFMUState(p, &mut st2);
-                        }
-                        s
-                    }
-                }
-            };
-            if !st.is_null() {
-                fmi3FreeFMUState(p, &mut st);
-            }
-            s
-        }
         "fmi3GetDirectionalDerivative" => fmi3GetDirectionalDerivative(p, &md_u, 1, &vin, 1, one.as_ptr(), 1, f64b.as_mut_ptr(), 1),
         "fmi3GetAdjointDerivative" => fmi3GetAdjointDerivative(p, &md_u, 1, &vin, 1, one.as_ptr(), 1, f64b.as_mut_ptr(), 1),
         "fmi3EnterConfigurationMode" => fmi3EnterConfigurationMode(p),
@@ -426,35 +326,23 @@ fn all_functions() -> Vec<&'static str> {
 #[test]
 fn every_function_in_every_state_follows_the_standard() {
     let mut checked = 0;
+    let states = [St::Instantiated, St::Initialization, St::Event, St::ContinuousTime, St::Step, St::Terminated];
     for kind in [Kind::Me, Kind::Cs, Kind::CsEvent] {
-        for st in [St::Instantiated, St::Initialization, St::Event, St::ContinuousTime, St::Step, St::Terminated] {
-            if Inst::in_state(kind, st).is_none() {
-                continue;
-            }
-            let ok_here = allowed(st);
-            for name in all_functions() {
-                let i = Inst::in_state(kind, st).unwrap();
-                let iface_ok = match kind {
-                    Kind::Me => !CS_ONLY.contains(&name),
-                    _ => !ME_ONLY.contains(&name),
-                } && name != "fmi3ActivateModelPartition";
-                let legal = iface_ok && ok_here.contains(name);
-                let before = i.n_logs();
-                let s = unsafe { invoke(name, i.p, kind == Kind::CsEvent) };
-                let msg = i.last_log();
-                if legal {
-                    assert!(!msg.contains("illegal call") && !msg.contains("not available"), "{kind:?} {st:?} {name}: legal call refused: {msg}");
-                    assert!(s == OK || (s == ERROR && i.n_logs() > before), "{kind:?} {st:?} {name}: status {s} without a message");
-                } else {
-                    assert_eq!(s, ERROR, "{kind:?} {st:?} {name}: illegal call returned {s}");
-                    assert!(i.n_logs() > before && (msg.contains("illegal call") || msg.contains("not available")), "{kind:?} {st:?} {name}: {msg}");
-                    // an illegal call leaves the state untouched: a Get still works
-                    let mut y = 0.0;
-                    assert_eq!(unsafe { fmi3GetFloat64(i.p, &rs::U_I, 1, &mut y, 1) }, OK, "{kind:?} {st:?} after {name}: {}", i.last_log());
-                }
-                checked += 1;
-            }
-        }
+        let legal = |st: St, name: &str| {
+            let iface_ok = match kind {
+                Kind::Me => !CS_ONLY.contains(&name),
+                _ => !ME_ONLY.contains(&name),
+            } && name != "fmi3ActivateModelPartition";
+            iface_ok && allowed(st).contains(name)
+        };
+        // an illegal call leaves the state untouched: a Get still works
+        let still_works = |st: St, i: &Inst, name: &str| {
+            let mut y = 0.0;
+            assert_eq!(unsafe { fmi3GetFloat64(i.p, &rs::U_I, 1, &mut y, 1) }, OK, "{kind:?} {st:?} after {name}: {}", i.last_log());
+        };
+        let invoke = |name: &str, p| unsafe { invoke(name, p, kind == Kind::CsEvent) };
+        checked +=
+            common::check_state_table(&format!("{kind:?}"), &states, &all_functions(), &|st| in_state(kind, st), &legal, &invoke, &still_works);
     }
     assert!(checked > 700, "{checked}");
 }
@@ -487,8 +375,8 @@ fn null_instance_and_free_null_are_harmless() {
 
 #[test]
 fn instantiate_refuses_bad_arguments() {
-    let log = Box::new(Log(Mutex::new(vec![])));
-    let env = &*log as *const Log as *mut c_void;
+    let log = Box::<Log>::default();
+    let env = log.env();
     unsafe {
         let tok = CString::new(rs::SPEC.instantiation_token).unwrap();
         assert!(fmi3InstantiateModelExchange(c"x".as_ptr(), c"{not-a-token}".as_ptr(), null(), 0, 0, env, Some(logger)).is_null());
@@ -509,11 +397,6 @@ fn instantiate_refuses_bad_arguments() {
     assert!(msgs.iter().all(|m| m.0 == ERROR));
     assert!(msgs[0].1.contains("unknown instantiationToken"));
     assert!(msgs[4].1.contains("eventModeUsed = true is required"));
-}
-
-fn expect_error(i: &Inst, s: i32, needle: &str) {
-    assert_eq!(s, ERROR, "expected an error containing {needle:?}; log: {}", i.last_log());
-    assert!(i.last_log().contains(needle), "{:?} not in {:?}", needle, i.last_log());
 }
 
 #[test]
@@ -563,38 +446,38 @@ fn argument_checks() {
             ),
         ];
         for (needle, f) in cases {
-            let i = Inst::new(Kind::Me);
+            let i = new_inst(Kind::Me);
             expect_error(&i, f(i.p), needle);
             // an argument error moves the instance to Terminated (FMI 3.0, 2.3.1): Reset recovers
             assert_eq!(fmi3Reset(i.p), OK);
             assert_eq!(fmi3EnterInitializationMode(i.p, 0, 0.0, 0.0, 0, 0.0), OK);
         }
         // a fixed parameter after initialisation, a constant, a clocked variable off its clock
-        let i = Inst::in_state(Kind::Me, St::Event).unwrap();
+        let i = in_state(Kind::Me, St::Event).unwrap();
         expect_error(&i, fmi3SetFloat64(i.p, &rs::A2, 1, [1.0].as_ptr(), 1), "fixed parameter");
-        let c = Inst::in_state(Kind::CsEvent, St::Step).unwrap();
+        let c = in_state(Kind::CsEvent, St::Step).unwrap();
         expect_error(&c, fmi3SetFloat64(c.p, &rc::H, 1, [2.0].as_ptr(), 1), "is a constant");
         // a clocked variable read off its clock: the value of its last tick, fmi3OK (instance.rs)
-        let c = Inst::in_state(Kind::CsEvent, St::Event).unwrap();
+        let c = in_state(Kind::CsEvent, St::Event).unwrap();
         let mut ys = [f64::NAN];
         assert_eq!(fmi3GetFloat64(c.p, &rc::YS_I, 1, ys.as_mut_ptr(), 1), OK);
         assert_eq!(ys[0], 0.0, "before the first tick: the initial value");
-        let c = Inst::in_state(Kind::CsEvent, St::Event).unwrap();
+        let c = in_state(Kind::CsEvent, St::Event).unwrap();
         assert_eq!(fmi3SetClock(c.p, &rc::SAMPLE, 1, [1u8].as_ptr()), OK);
         let mut y = [0.0; 2];
         assert_eq!(fmi3GetFloat64(c.p, [rc::YS_I, rc::UD_I].as_ptr(), 2, y.as_mut_ptr(), 2), OK);
         expect_error(&c, fmi3SetClock(c.p, &rc::SAMPLE, 1, [0u8].as_ptr()), "canBeDeactivated");
-        let c = Inst::in_state(Kind::CsEvent, St::Event).unwrap();
+        let c = in_state(Kind::CsEvent, St::Event).unwrap();
         expect_error(&c, fmi3SetClock(c.p, &rc::V_I, 1, [1u8].as_ptr()), "is not a Clock");
-        let c = Inst::in_state(Kind::CsEvent, St::Initialization).unwrap();
+        let c = in_state(Kind::CsEvent, St::Initialization).unwrap();
         expect_error(&c, fmi3SetIntervalDecimal(c.p, &rc::SAMPLE, 1, [2.0].as_ptr()), "constant");
         // DoStep off the FMU's time, with a bad step, or past stopTime
-        let s = Inst::in_state(Kind::Cs, St::Step).unwrap();
+        let s = in_state(Kind::Cs, St::Step).unwrap();
         let (mut a, mut b2, mut c2, mut t) = (0u8, 0u8, 0u8, 0.0);
         expect_error(&s, fmi3DoStep(s.p, 5.0, 0.25, 0, &mut a, &mut b2, &mut c2, &mut t), "but the FMU is at t = 0");
-        let s = Inst::in_state(Kind::Cs, St::Step).unwrap();
+        let s = in_state(Kind::Cs, St::Step).unwrap();
         expect_error(&s, fmi3DoStep(s.p, 0.0, -1.0, 0, &mut a, &mut b2, &mut c2, &mut t), "finite and > 0");
-        let s = Inst::new(Kind::Cs);
+        let s = new_inst(Kind::Cs);
         fmi3EnterInitializationMode(s.p, 0, 0.0, 0.0, 1, 1.0);
         fmi3ExitInitializationMode(s.p);
         expect_error(&s, fmi3DoStep(s.p, 0.0, 2.0, 0, &mut a, &mut b2, &mut c2, &mut t), "past stopTime");
@@ -603,7 +486,7 @@ fn argument_checks() {
 
 /// One Co-Simulation run: outputs u after each step.
 fn cs_run(a2: f64, steps: usize, seed: u64) -> Vec<f64> {
-    let i = Inst::new(Kind::Cs);
+    let i = new_inst(Kind::Cs);
     let mut out = Vec::with_capacity(2 * steps);
     unsafe {
         assert_eq!(fmi3SetFloat64(i.p, &rs::A2, 1, &a2, 1), OK);
@@ -675,7 +558,7 @@ type Hook = dyn Fn(&Inst, Phase);
 /// the clock protocol (Event Mode, v, tick, update, Step Mode at every t0 + k h), or
 /// RelayStation without Event Mode. Returns the bits of u and ud after every step.
 fn cs_protocol_run(kind: Kind, stop: bool, hook: &Hook) -> Vec<u64> {
-    let i = Inst::new(kind);
+    let i = new_inst(kind);
     let mut out = vec![];
     let (mut a, mut b, mut c, mut last) = (0u8, 0u8, 0u8, 0.0);
     let mut flags = [0u8; 5];
@@ -714,7 +597,7 @@ fn cs_protocol_run(kind: Kind, stop: bool, hook: &Hook) -> Vec<u64> {
 /// time events the FMU announces); `hook` runs before the final event (Phase::Stepped(0)).
 /// Returns the bits of u, ud and the states after every event.
 fn me_protocol_run(hook: &Hook) -> Vec<u64> {
-    let i = Inst::new(Kind::Me);
+    let i = new_inst(Kind::Me);
     let mut out = vec![];
     let mut flags = [0u8; 5];
     let mut next = 0.0;
@@ -762,10 +645,7 @@ fn me_protocol_run(hook: &Hook) -> Vec<u64> {
 /// Calls `f`, which must be refused: fmi3Error and a message with the function name and `needle`.
 fn refused(i: &Inst, fname: &str, needle: &str, f: impl FnOnce(*mut c_void) -> i32) {
     let before = i.n_logs();
-    let s = f(i.p);
-    let msg = i.last_log();
-    assert_eq!(s, ERROR, "{fname}: expected fmi3Error, log: {msg}");
-    assert!(i.n_logs() > before && msg.contains(fname) && msg.contains(needle), "{fname}: {needle:?} not in {msg:?}");
+    expect_refused(i, before, f(i.p), fname, needle);
 }
 
 fn update(i: &Inst) -> i32 {
@@ -849,6 +729,20 @@ fn protocol_mistakes_are_refused_and_leave_the_run_unchanged() {
                 }
             }),
         },
+        // a variable the state does not let the importer set (a fixed parameter after
+        // initialisation, an output): refused, the run unchanged (the 2.0 layer alike)
+        Mistake {
+            what: "a fixed parameter in Step Mode",
+            kind: Kind::Cs,
+            stop: false,
+            hook: Box::new(|i, ph| {
+                if ph == Phase::Stepped(3) {
+                    refused(i, "fmi3SetFloat64", "is a fixed parameter", |p| unsafe { fmi3SetFloat64(p, &rs::A2, 1, &500.0, 1) });
+                    refused(i, "fmi3SetInt32", "it cannot be set in Step Mode", |p| unsafe { fmi3SetInt32(p, &rs::N, 1, &8, 1) });
+                    refused(i, "fmi3SetFloat64", "is an output", |p| unsafe { fmi3SetFloat64(p, &rs::U_I, 1, &1.0, 1) });
+                }
+            }),
+        },
         // finding 3: the fraction functions without supportsFraction
         Mistake {
             what: "fractions without supportsFraction",
@@ -907,7 +801,7 @@ fn protocol_mistakes_are_refused_and_leave_the_run_unchanged() {
 #[test]
 fn constant_clock_interval_is_unchanged_from_the_first_call() {
     for st in [St::Initialization, St::Event] {
-        let i = Inst::in_state(Kind::CsEvent, st).unwrap();
+        let i = in_state(Kind::CsEvent, st).unwrap();
         for _ in 0..3 {
             let (mut iv, mut q) = ([0.0], [7i32]);
             assert_eq!(unsafe { fmi3GetIntervalDecimal(i.p, &rc::SAMPLE, 1, iv.as_mut_ptr(), q.as_mut_ptr()) }, OK);
@@ -925,7 +819,7 @@ fn no_fixed_internal_step_size_and_any_step_is_exact() {
         assert!(!spec.xml.contains("fixedInternalStepSize"), "{}", spec.model_identifier);
     }
     let run = |dt: f64| {
-        let i = Inst::in_state(Kind::Cs, St::Step).unwrap();
+        let i = in_state(Kind::Cs, St::Step).unwrap();
         let (mut a, mut b, mut c, mut last) = (0u8, 0u8, 0u8, 0.0);
         let n = (8.0 / dt) as usize;
         unsafe {
@@ -950,8 +844,8 @@ fn no_fixed_internal_step_size_and_any_step_is_exact() {
 #[test]
 fn co_simulation_and_model_exchange_report_the_same_next_event() {
     let next_events = |kind: Kind, clocked: bool| -> Vec<(u8, u64)> {
-        let log = Box::new(Log(Mutex::new(vec![])));
-        let env = &*log as *const Log as *mut c_void;
+        let log = Box::<Log>::default();
+        let env = log.env();
         let tok = CString::new(if clocked { rc::SPEC.instantiation_token } else { rs::SPEC.instantiation_token }).unwrap();
         let p = unsafe {
             if kind == Kind::Me {
@@ -960,7 +854,7 @@ fn co_simulation_and_model_exchange_report_the_same_next_event() {
                 fmi3InstantiateCoSimulation(c"n".as_ptr(), tok.as_ptr(), null(), 0, 0, 1, 0, null(), 0, env, Some(logger), null_mut())
             }
         };
-        let i = Inst { p, log };
+        let i = Inst::new(p, log, fmi3FreeInstance, None);
         unsafe {
             assert_eq!(fmi3EnterInitializationMode(i.p, 0, 0.0, 0.0, 0, 0.0), OK);
             assert_eq!(fmi3ExitInitializationMode(i.p), OK);
@@ -1004,8 +898,8 @@ fn co_simulation_and_model_exchange_report_the_same_next_event() {
 // Exchange event flags, exact directional derivatives and the ModelStructure.
 
 fn instantiate(spec: &'static sdrelay::fmu::fmi3::spec::ModelSpec, me: bool, event_mode: bool, params: &[(u32, f64)]) -> Inst {
-    let log = Box::new(Log(Mutex::new(vec![])));
-    let env = &*log as *const Log as *mut c_void;
+    let log = Box::<Log>::default();
+    let env = log.env();
     let tok = CString::new(spec.instantiation_token).unwrap();
     let p = unsafe {
         if me {
@@ -1014,8 +908,7 @@ fn instantiate(spec: &'static sdrelay::fmu::fmi3::spec::ModelSpec, me: bool, eve
             fmi3InstantiateCoSimulation(c"sem".as_ptr(), tok.as_ptr(), null(), 0, 0, event_mode as u8, 0, null(), 0, env, Some(logger), null_mut())
         }
     };
-    assert!(!p.is_null());
-    let i = Inst { p, log };
+    let i = Inst::new(p, log, fmi3FreeInstance, None);
     for (vr, x) in params {
         assert_eq!(unsafe { fmi3SetFloat64(i.p, vr, 1, x, 1) }, OK, "{}", i.last_log());
     }
@@ -1112,40 +1005,26 @@ fn ud_at_a_sampling_instant_is_the_new_sample_in_every_fmu() {
 #[test]
 fn model_exchange_flags_derivative_jumps_for_integrator_restarts() {
     let i = instantiate(&rs::SPEC, true, false, &[]);
-    let (mut f, mut next) = ([0u8; 5], 0.0);
-    let (mut x, mut y) = ([0.0; 6], [0.0; 6]);
-    let (mut before, mut after) = ([0.0; 6], [0.0; 6]);
-    // (values changed, next event defined, next event)
-    let upd = |f: &mut [u8; 5], next: &mut f64| unsafe {
-        let [f0, f1, f2, f3, f4] = f;
-        assert_eq!(fmi3UpdateDiscreteStates(i.p, f0, f1, f2, f3, f4, next), OK);
-        assert_eq!(f[2], 0, "nominals never change");
-        (f[3] != 0, f[4] != 0, *next)
+    let to_event_at = |t: f64| unsafe {
+        assert_eq!(fmi3EnterContinuousTimeMode(i.p), OK);
+        assert_eq!(fmi3SetTime(i.p, t), OK);
+        assert_eq!(fmi3EnterEventMode(i.p), OK);
     };
-    set(&i, &[rs::V_I], &[0.8]);
-    assert_eq!(upd(&mut f, &mut next), (true, true, 1.0), "t = 0: the first sample switches u_d");
-    for (t, jump) in [(0.5, false), (1.0, true), (1.5, false), (2.0, true)] {
-        unsafe {
-            assert_eq!(fmi3EnterContinuousTimeMode(i.p), OK);
-            assert_eq!(fmi3SetTime(i.p, t), OK);
-            assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
-            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, before.as_mut_ptr(), 6), OK);
-            assert_eq!(fmi3EnterEventMode(i.p), OK);
-        }
-        if jump {
-            // a new input at each sample, so that consecutive u_d differ
-            set(&i, &[rs::V_I], &[0.8 - t]);
-        }
-        let (changed, defined, te) = upd(&mut f, &mut next);
-        unsafe {
-            assert_eq!(fmi3GetContinuousStates(i.p, y.as_mut_ptr(), 6), OK);
-            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, after.as_mut_ptr(), 6), OK);
-        }
-        assert_eq!(x, y, "t = {t}: the states keep their values");
-        assert_eq!(before != after, jump, "t = {t}: the derivatives jump");
-        assert_eq!(changed, jump, "t = {t}: valuesOfContinuousStatesChanged");
-        assert!(defined && te == t.floor() + 1.0, "t = {t}: next event {te}");
-    }
+    let states = || unsafe {
+        let (mut x, mut dx) = (vec![0.0; 6], vec![0.0; 6]);
+        assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
+        assert_eq!(fmi3GetContinuousStateDerivatives(i.p, dx.as_mut_ptr(), 6), OK);
+        (x, dx)
+    };
+    let update = || {
+        let mut f = [0u8; 5];
+        let mut next = 0.0;
+        let [f0, f1, f2, f3, f4] = &mut f;
+        assert_eq!(unsafe { fmi3UpdateDiscreteStates(i.p, f0, f1, f2, f3, f4, &mut next) }, OK);
+        assert_eq!(f[2], 0, "nominals never change");
+        (f[3] != 0, f[4] != 0, next)
+    };
+    common::check_derivative_jump_flags(&|v| set(&i, &[rs::V_I], &[v]), &to_event_at, &states, &update);
 }
 
 /// The knowns (Float64 inputs, continuous states) and the unknowns (Outputs, state derivatives)
@@ -1178,38 +1057,22 @@ fn directional_jacobian(i: &Inst, unknowns: &[u32], knowns: &[u32]) -> Vec<Vec<f
 /// is taken: Event Mode, clock tick). The model is affine in the knowns: a large step is exact
 /// but for rounding.
 fn fd_jacobian(i: &Inst, unknowns: &[u32], knowns: &[u32], states: &[u32], prepare: &dyn Fn(&Inst)) -> Vec<Vec<f64>> {
-    let mut j = vec![vec![0.0; knowns.len()]; unknowns.len()];
-    let mut snap = null_mut();
     let mut x0 = vec![0.0; states.len()];
-    unsafe {
-        assert_eq!(fmi3GetFMUState(i.p, &mut snap), OK);
-        if !states.is_empty() {
-            assert_eq!(fmi3GetContinuousStates(i.p, x0.as_mut_ptr(), x0.len()), OK);
-        }
-        let h = 0.5;
-        for (k, kn) in knowns.iter().enumerate() {
-            let mut val = [vec![], vec![]];
-            for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
-                assert_eq!(fmi3SetFMUState(i.p, snap), OK);
-                if let Some(s) = states.iter().position(|x| x == kn) {
-                    let mut x = x0.clone();
-                    x[s] += sign * h;
-                    assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), x.len()), OK);
-                } else {
-                    let v = get(i, &[*kn])[0];
-                    set(i, &[*kn], &[v + sign * h]);
-                }
-                prepare(i);
-                val[side] = get(i, unknowns);
-            }
-            for u in 0..unknowns.len() {
-                j[u][k] = (val[0][u] - val[1][u]) / (2.0 * h);
-            }
-        }
-        assert_eq!(fmi3SetFMUState(i.p, snap), OK);
-        assert_eq!(fmi3FreeFMUState(i.p, &mut snap), OK);
+    if !states.is_empty() {
+        assert_eq!(unsafe { fmi3GetContinuousStates(i.p, x0.as_mut_ptr(), x0.len()) }, OK);
     }
-    j
+    let perturb = |k: usize, delta: f64| {
+        if let Some(s) = states.iter().position(|x| *x == knowns[k]) {
+            let mut x = x0.clone();
+            x[s] += delta;
+            assert_eq!(unsafe { fmi3SetContinuousStates(i.p, x.as_ptr(), x.len()) }, OK);
+        } else {
+            let v = get(i, &[knowns[k]])[0];
+            set(i, &[knowns[k]], &[v + delta]);
+        }
+        prepare(i);
+    };
+    unsafe { STATE_FNS.central_differences(i.p, knowns.len(), &perturb, &|| get(i, unknowns)) }
 }
 
 /// Directional and adjoint derivatives: exact (the model's matrices), equal to finite
@@ -1338,7 +1201,7 @@ fn directional_derivatives_are_exact_and_match_the_model_structure() {
 /// later time: refused, nothing changed; the update and then Step Mode work.
 #[test]
 fn leaving_event_mode_with_an_active_clock_is_refused() {
-    let i = Inst::in_state(Kind::CsEvent, St::Event).unwrap();
+    let i = in_state(Kind::CsEvent, St::Event).unwrap();
     unsafe {
         assert_eq!(fmi3SetClock(i.p, &rc::SAMPLE, 1, [1u8].as_ptr()), OK);
         refused(&i, "fmi3EnterStepMode", "fmi3UpdateDiscreteStates was not called", |p| fmi3EnterStepMode(p));
