@@ -4,6 +4,12 @@
 //! tables, the checks of C arguments (arrays, out-pointers, strings) and the FMU-state handles.
 //! What differs between the standards stays in their `api.rs` and `table.rs`: the signatures, the
 //! state machine, what an error does to the state, the spelling of names in messages.
+//!
+//! Safety of the `unsafe fn`s here: their pointers come from the importer through the C calls,
+//! each NULL or valid for the length it comes with, as the standards require of the importer;
+//! handles are checked by magic number before use.
+
+#![allow(clippy::missing_safety_doc)]
 
 use crate::fmu::fmi3::instance::{err, CallResult, Fail, Instance, Logger, Snapshot, Status, ERROR, FATAL, OK, STATE_MAGIC};
 use crate::fmu::fmi3::model::Model;
@@ -278,6 +284,9 @@ pub unsafe fn deserialize<H: Handle>(h: &H, bytes: *const u8, size: usize, slot:
 // ---------------------------------------------------------------------------------------------
 // Instantiation and variable access
 
+/// Makes a fresh model of one FMU (`models::MODELS`).
+pub type ModelFactory = fn() -> Box<dyn Model>;
+
 /// Logs why an instantiation failed (there is no instance yet: through the importer's logger
 /// as given); the null handle to return.
 pub fn instantiation_failed(logger: &Logger, name: &str, msg: String) -> *mut c_void {
@@ -295,7 +304,7 @@ pub unsafe fn instantiation(
     token: *const c_char,
     token_arg: &str,
     fmi2: bool,
-) -> Option<(String, &'static ModelSpec, fn() -> Box<dyn Model>)> {
+) -> Option<(String, &'static ModelSpec, ModelFactory)> {
     let name = cstr(instance_name).unwrap_or_default();
     let fail = |msg: String| {
         instantiation_failed(logger, &name, msg);

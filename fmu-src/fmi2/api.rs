@@ -385,9 +385,11 @@ pub unsafe extern "C" fn fmi2EnterEventMode(c: Component) -> Status {
 
 /// valuesOfContinuousStatesChanged is true where the update switched a held input of the analog
 /// loop (the derivatives jump, the states keep their values), as in the 3.0 layer
-/// (`Instance::discrete_update`): FMI 2.0.4 (3.2.2) asks for it when the states "changed", so
-/// that the integrator is restarted, and an integrator that restarts only on this flag
-/// (Reference-FMUs fmusim with CVode) must restart at such a jump.
+/// (`Instance::discrete_update`). FMI 2.0.4 (3.2.2) says it "must return fmi2False" when no state
+/// changed its value, because an importer could loop on events otherwise; with
+/// newDiscreteStatesNeeded = false there is no such loop here, and an integrator that restarts
+/// only on this flag (Reference-FMUs fmusim with CVode) must restart at such a jump: a
+/// deliberate deviation, documented in fmu-src/README.md.
 #[cfg_attr(feature = "fmi2-exports", no_mangle)]
 pub unsafe extern "C" fn fmi2NewDiscreteStates(c: Component, eventInfo: *mut EventInfo) -> Status {
     call(c, rule!("fmi2NewDiscreteStates"), |c| {

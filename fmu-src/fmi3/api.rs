@@ -622,12 +622,15 @@ pub unsafe extern "C" fn fmi3ExitConfigurationMode(instance: Instance_) -> Statu
 // Clock related functions: the interval and shift of every Clock (periodic, constant interval,
 // shift 0), as decimal or as fraction
 
+/// A Clock's interval or shift as (decimal, counter, resolution).
+type Timing = (f64, u64, u64);
+
 /// The interval (`interval`) or the shift of each Clock of `vrs`, as (decimal, counter,
 /// resolution); the fraction is asked for (`fraction`), it is an exact decimal fraction. A
 /// Clock without supportsFraction is refused for the fraction functions (FMI 3.0.2, 2.4.4:
 /// supportsFraction "defines if the functions fmi3GetXXXFraction and fmi3SetIntervalFraction are
 /// allowed to be called"): the inner Err is the refusal's message.
-fn clock_timing(inst: &Instance, fname: &str, vrs: &[u32], interval: bool, fraction: bool) -> CallResult<Result<Vec<(f64, u64, u64)>, String>> {
+fn clock_timing(inst: &Instance, fname: &str, vrs: &[u32], interval: bool, fraction: bool) -> CallResult<Result<Vec<Timing>, String>> {
     let clocks: Vec<&VarInfo> = clock_indices(inst, fname, vrs)?.into_iter().map(|i| &inst.spec.variables[i]).collect();
     if let Some(v) = clocks.iter().find(|v| fraction && !v.supports_fraction) {
         return Ok(Err(format!(
@@ -655,7 +658,7 @@ fn get_clock_timing(
     vrs: &[u32],
     interval: bool,
     fraction: bool,
-    mut put: impl FnMut(usize, (f64, u64, u64)),
+    mut put: impl FnMut(usize, Timing),
 ) -> CallResult<Status> {
     match clock_timing(inst, fname, vrs, interval, fraction)? {
         Err(m) => inst.refuse(m),
@@ -735,7 +738,8 @@ clock_timing_fns! {
         set_clock_timing(inst, "fmi3SetIntervalDecimal", vrs, false)
     }
     fmi3SetIntervalFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
-        (slice(counters, n, "counters")?, slice(resolutions, n, "resolutions")?);
+        slice(counters, n, "counters")?;
+        slice(resolutions, n, "resolutions")?;
         set_clock_timing(inst, "fmi3SetIntervalFraction", vrs, true)
     }
     fmi3SetShiftDecimal(shifts: *const f64) => |inst, vrs, n| {
@@ -743,7 +747,8 @@ clock_timing_fns! {
         set_clock_timing(inst, "fmi3SetShiftDecimal", vrs, false)
     }
     fmi3SetShiftFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
-        (slice(counters, n, "counters")?, slice(resolutions, n, "resolutions")?);
+        slice(counters, n, "counters")?;
+        slice(resolutions, n, "resolutions")?;
         set_clock_timing(inst, "fmi3SetShiftFraction", vrs, true)
     }
 }
