@@ -194,6 +194,23 @@ def test_enumeration_parameters_are_integers_with_the_fmi3_values(ofdm):
         f.freeInstance()
 
 
+def test_log_messages_with_percent_signs_show_as_sent(capsys):
+    # FMI 2.0's logger message is a printf format (FMI 2.0.4, 2.1.5) and FMPy formats it (the
+    # vsnprintf of its logger proxy) before printing it. The FMU passes its text with every '%'
+    # doubled and no arguments: a '%' in a message (here the name of an unknown log category the
+    # importer gave) shows as sent, and a conversion in it never reads a missing argument.
+    u = _Unpacked2("RelayStation")
+    f = u.slave()
+    try:
+        category = "cat 100% a%db%ic%%d"
+        with pytest.raises(Exception):
+            f.setDebugLogging(True, [category])
+    finally:
+        f.freeInstance()
+    out = capsys.readouterr().out
+    assert "[ERROR] fmi2SetDebugLogging: unknown log category `%s`" % category in out, out
+
+
 @pytest.mark.parametrize("interface", ["me", "cs"])
 def test_directional_derivatives_match_finite_differences(interface):
     # Jacobian of the outputs (and, ME, the state derivatives) in the inputs (and, ME, the
