@@ -13,7 +13,7 @@
 
 use crate::fmu::fmi3::instance::{err, CallResult, Fail, Instance, Logger, Snapshot, Status, ERROR, FATAL, OK, STATE_MAGIC};
 use crate::fmu::fmi3::model::Model;
-use crate::fmu::fmi3::spec::{ModelSpec, Ty};
+use crate::fmu::fmi3::spec::ModelSpec;
 use crate::fmu::fmi3::table::Iface;
 use crate::fmu::models;
 use std::ffi::{c_char, c_void, CStr};
@@ -61,7 +61,6 @@ pub trait Handle: Sized {
     const STATE_SIZE_FN: &'static str;
     fn magic(&mut self) -> &mut u64;
     fn core(&self) -> &Instance;
-    fn core_mut(&mut self) -> &mut Instance;
     /// the current state: its bit in the table, its name, whether it is the fatal state
     fn state_bit(&self) -> u16;
     fn state_name(&self) -> String;
@@ -324,34 +323,4 @@ pub unsafe fn instantiation(
             fail(format!("{fname}: unknown {token_arg} `{token}`: the modelDescription.xml does not belong to this binary (known: {known:?})"))
         }
     }
-}
-
-/// fmi*Get{Type}: the values of the references `vrs` (pointer, count, the argument's name) into
-/// `values` (pointer, nValues, name), converted to the C type by `from`.
-pub unsafe fn get_values<T>(
-    core: &mut Instance,
-    access: Ty,
-    fname: &str,
-    vrs: (*const u32, usize, &str),
-    values: (*mut T, usize, &str),
-    from: fn(f64) -> T,
-) -> CallResult<Status> {
-    let refs = slice(vrs.0, vrs.1, vrs.2)?;
-    let vals = slice_mut(values.0, values.1, values.2)?;
-    core.get_values(access, fname, refs, values.1, |k, x| vals[k] = from(x))
-}
-
-/// fmi*Set{Type}: the values `values` (pointer, nValues, name), converted from the C type by
-/// `to`, into the references `vrs`.
-pub unsafe fn set_values<T: Copy>(
-    core: &mut Instance,
-    access: Ty,
-    fname: &str,
-    vrs: (*const u32, usize, &str),
-    values: (*const T, usize, &str),
-    to: fn(T) -> f64,
-) -> CallResult<Status> {
-    let refs = slice(vrs.0, vrs.1, vrs.2)?;
-    let vals = slice(values.0, values.1, values.2)?;
-    core.set_values(access, fname, refs, values.1, |k| to(vals[k]))
 }

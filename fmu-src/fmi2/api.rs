@@ -102,9 +102,6 @@ impl Handle for Fmi2Instance {
     fn core(&self) -> &Instance {
         &self.core
     }
-    fn core_mut(&mut self) -> &mut Instance {
-        &mut self.core
-    }
     fn state_bit(&self) -> u16 {
         self.state.bit()
     }
@@ -265,12 +262,18 @@ macro_rules! accessors {
     ($($get:ident, $set:ident: $ty:ident as $cty:ty, from $from:expr, to $to:expr;)*) => {$(
         #[cfg_attr(feature = "fmi2-exports", no_mangle)]
         pub unsafe extern "C" fn $get(c: Component, vr: *const ValueReference, nvr: usize, value: *mut $cty) -> Status {
-            call(c, rule!(stringify!($get)), |c| c_abi::get_values(&mut c.core, Ty::$ty, stringify!($get), (vr, nvr, "vr"), (value, nvr, "value"), $from))
+            call(c, rule!(stringify!($get)), |c| {
+                let (vrs, vals) = (slice(vr, nvr, "vr")?, slice_mut(value, nvr, "value")?);
+                c.core.get_values(Ty::$ty, stringify!($get), vrs, nvr, |k, x| vals[k] = ($from)(x))
+            })
         }
 
         #[cfg_attr(feature = "fmi2-exports", no_mangle)]
         pub unsafe extern "C" fn $set(c: Component, vr: *const ValueReference, nvr: usize, value: *const $cty) -> Status {
-            call(c, rule!(stringify!($set)), |c| c_abi::set_values(&mut c.core, Ty::$ty, stringify!($set), (vr, nvr, "vr"), (value, nvr, "value"), $to))
+            call(c, rule!(stringify!($set)), |c| {
+                let (vrs, vals) = (slice(vr, nvr, "vr")?, slice(value, nvr, "value")?);
+                c.core.set_values(Ty::$ty, stringify!($set), vrs, nvr, |k| ($to)(vals[k]))
+            })
         }
     )*};
 }

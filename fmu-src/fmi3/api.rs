@@ -31,9 +31,6 @@ impl Handle for Instance {
     fn core(&self) -> &Instance {
         self
     }
-    fn core_mut(&mut self) -> &mut Instance {
-        self
-    }
     fn state_bit(&self) -> u16 {
         self.mode.bit()
     }
@@ -263,14 +260,18 @@ macro_rules! accessors {
     ($($get:ident, $set:ident: $ty:ident as $cty:ty, from $from:expr, to $to:expr;)*) => {$(
         #[cfg_attr(feature = "fmi3-exports", no_mangle)]
         pub unsafe extern "C" fn $get(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *mut $cty, nValues: usize) -> Status {
-            let vrs = (valueReferences, nValueReferences, "valueReferences");
-            call(instance, rule!(stringify!($get)), |inst| c_abi::get_values(inst, Ty::$ty, stringify!($get), vrs, (values, nValues, "values"), $from))
+            call(instance, rule!(stringify!($get)), |inst| {
+                let (vrs, vals) = (slice(valueReferences, nValueReferences, "valueReferences")?, slice_mut(values, nValues, "values")?);
+                inst.get_values(Ty::$ty, stringify!($get), vrs, nValues, |k, x| vals[k] = ($from)(x))
+            })
         }
 
         #[cfg_attr(feature = "fmi3-exports", no_mangle)]
         pub unsafe extern "C" fn $set(instance: Instance_, valueReferences: *const ValueReference, nValueReferences: usize, values: *const $cty, nValues: usize) -> Status {
-            let vrs = (valueReferences, nValueReferences, "valueReferences");
-            call(instance, rule!(stringify!($set)), |inst| c_abi::set_values(inst, Ty::$ty, stringify!($set), vrs, (values, nValues, "values"), $to))
+            call(instance, rule!(stringify!($set)), |inst| {
+                let (vrs, vals) = (slice(valueReferences, nValueReferences, "valueReferences")?, slice(values, nValues, "values")?);
+                inst.set_values(Ty::$ty, stringify!($set), vrs, nValues, |k| ($to)(vals[k]))
+            })
         }
     )*};
 }
@@ -681,6 +682,13 @@ fn set_clock_timing(inst: &Instance, fname: &str, vrs: &[u32], fraction: bool) -
     Ok(OK)
 }
 
+/// fmi3SetIntervalFraction, fmi3SetShiftFraction: the arrays checked, then `set_clock_timing`.
+unsafe fn set_fraction(inst: &Instance, fname: &str, vrs: &[u32], (counters, resolutions, n): (*const u64, *const u64, usize)) -> CallResult<Status> {
+    slice(counters, n, "counters")?;
+    slice(resolutions, n, "resolutions")?;
+    set_clock_timing(inst, fname, vrs, true)
+}
+
 /// intervalDecimal as counter / resolution with a decimal resolution, when that is exact.
 fn as_fraction(x: f64) -> Option<(u64, u64)> {
     let mut res = 1u64;
@@ -738,18 +746,14 @@ clock_timing_fns! {
         set_clock_timing(inst, "fmi3SetIntervalDecimal", vrs, false)
     }
     fmi3SetIntervalFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
-        slice(counters, n, "counters")?;
-        slice(resolutions, n, "resolutions")?;
-        set_clock_timing(inst, "fmi3SetIntervalFraction", vrs, true)
+        set_fraction(inst, "fmi3SetIntervalFraction", vrs, (counters, resolutions, n))
     }
     fmi3SetShiftDecimal(shifts: *const f64) => |inst, vrs, n| {
         slice(shifts, n, "shifts")?;
         set_clock_timing(inst, "fmi3SetShiftDecimal", vrs, false)
     }
     fmi3SetShiftFraction(counters: *const u64, resolutions: *const u64) => |inst, vrs, n| {
-        slice(counters, n, "counters")?;
-        slice(resolutions, n, "resolutions")?;
-        set_clock_timing(inst, "fmi3SetShiftFraction", vrs, true)
+        set_fraction(inst, "fmi3SetShiftFraction", vrs, (counters, resolutions, n))
     }
 }
 
