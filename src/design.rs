@@ -491,7 +491,10 @@ pub struct DesignRecord {
     pub internal_model: InternalModelRecord,
     pub parameters: ParametersRecord,
     pub iterations: usize,
-    pub time_ms: TimingRecord,
+    /// CPU times of the design's parts: on the command line's stdout, not in a saved record
+    /// (a file under results/ must not change from run to run; timings are benchmark output)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_ms: Option<TimingRecord>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robust: Option<crate::robust::RobustInfo>,
 }
@@ -538,13 +541,13 @@ impl Design {
             internal_model: InternalModelRecord { q: self.internal_model.q.to_data(), g22: self.internal_model.g22.to_data() },
             parameters: ParametersRecord { pulse: self.pulse, relay: self.params.to_data(), options: self.options.clone() },
             iterations: self.iterations,
-            time_ms: TimingRecord {
+            time_ms: Some(TimingRecord {
                 iteration: ms(t.iteration),
                 verification: ms(t.verification),
                 fine_lifting: ms(t.fine_lifting),
                 sampled_data: ms(t.sampled_data),
                 total: ms(t.iteration + t.verification + t.fine_lifting + t.sampled_data),
-            },
+            }),
             robust: self.robust.clone(),
         }
     }
@@ -555,8 +558,9 @@ impl DesignRecord {
         let text = std::fs::read_to_string(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))?;
         serde_json::from_str(&text).map_err(|e| Error::Io(format!("{}: not a design file: {e}", path.display())))
     }
+    /// Writes the record without its timings (the same design gives the same file).
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Io(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&DesignRecord { time_ms: None, ..self.clone() }).map_err(|e| Error::Io(e.to_string()))?;
         std::fs::write(path, text).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
     }
     pub fn controller(&self) -> Result<Dss> {

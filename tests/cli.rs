@@ -79,3 +79,24 @@ fn help_and_completions() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("Commands:"));
 }
+
+/// `design --out` writes no timings (results/ must not change from run to run), so two runs
+/// give the same file; the stdout JSON keeps them (`time_ms`).
+#[test]
+fn saved_design_records_are_reproducible() {
+    let dir = std::env::temp_dir().join(format!("sdrelay-cli-design-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files: Vec<_> = (0..2).map(|i| dir.join(format!("d{i}.json"))).collect();
+    let mut stdout = vec![];
+    for f in &files {
+        let o = sdrelay(&["design", "--n", "4", "--fine-n", "0", "--json", "--out", f.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stdout.push(serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap());
+    }
+    let saved: Vec<String> = files.iter().map(|f| std::fs::read_to_string(f).unwrap()).collect();
+    assert_eq!(saved[0], saved[1]);
+    let rec: serde_json::Value = serde_json::from_str(&saved[0]).unwrap();
+    assert!(rec.get("time_ms").is_none() && rec["gamma"].as_f64() == stdout[0]["gamma"].as_f64(), "{}", saved[0]);
+    assert!(stdout.iter().all(|v| v["time_ms"]["total"].as_f64().is_some_and(|t| t >= 0.0)));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -120,12 +120,14 @@ pub fn run(args: &DesignArgs) -> Result<()> {
         )
         .ok();
         writeln!(out_text, "iterations            {}", rec.iterations).ok();
-        writeln!(
-            out_text,
-            "time                  {:.1} ms (iteration {:.1}, verification {:.1}, sampled-data norm {:.1}, re-lifting {:.1})",
-            rec.time_ms.total, rec.time_ms.iteration, rec.time_ms.verification, rec.time_ms.sampled_data, rec.time_ms.fine_lifting
-        )
-        .ok();
+        if let Some(t) = &rec.time_ms {
+            writeln!(
+                out_text,
+                "time                  {:.1} ms (iteration {:.1}, verification {:.1}, sampled-data norm {:.1}, re-lifting {:.1})",
+                t.total, t.iteration, t.verification, t.sampled_data, t.fine_lifting
+            )
+            .ok();
+        }
         if let Some(path) = &args.out {
             writeln!(out_text, "written               {}", path.display()).ok();
         }
