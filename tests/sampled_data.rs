@@ -71,6 +71,25 @@ fn sampled_and_held_first_order_signal_is_closed_form() {
     }
 }
 
+/// Degenerate plants, where the level iteration has nothing to bracket (nu(gamma) = 0 at every
+/// level): w reaching nothing (B1 = 0) or z seeing nothing (C1 = 0, D12 = 0) gives the norm 0 in
+/// closed form, at once; an unstable loop is still refused. (C1 = 0 with D12 != 0 is the
+/// sampled-and-held case above.)
+#[test]
+fn plants_without_a_w_or_z_path_have_norm_zero() {
+    let k = static_gain(m(&[&[-0.5]]));
+    for (b1, c1, d12) in [(0.0, 0.9, 0.2), (1.3, 0.0, 0.0), (0.0, 0.0, 0.0)] {
+        let p = plant(1.0, m(&[&[-0.7]]), m(&[&[b1]]), m(&[&[0.4]]), m(&[&[c1]]), m(&[&[d12]]), m(&[&[1.0]]));
+        let n = sampled_data_norm(&p, &k, 1e-6, None).unwrap_or_else(|e| panic!("B1 = {b1}, C1 = {c1}, D12 = {d12}: {e}"));
+        assert_eq!((n.upper, n.lower, n.evaluations), (0.0, 0.0, 0), "B1 = {b1}, C1 = {c1}");
+        assert!(n.spectral_radius < 1.0);
+    }
+    // s = +0.5 with B1 = 0: still an unstable loop, refused with its spectral radius
+    let p = plant(1.0, m(&[&[0.5]]), m(&[&[0.0]]), m(&[&[0.4]]), m(&[&[1.0]]), m(&[&[0.0]]), m(&[&[1.0]]));
+    let e = sampled_data_norm(&p, &static_gain(la::zeros(1, 1)), 1e-6, None).unwrap_err().to_string();
+    assert!(e.contains("unstable") && e.contains("spectral radius"), "{e}");
+}
+
 /// An independent lower bound: w held on N fast steps (a subspace of L2, so the norm can only be
 /// lower, and nested for N = 2^j), with the *exact* error energy of every fast step (Gramian of z
 /// over the step; no sampling of z). No Hamiltonian, no lifting module: matrix exponentials and

@@ -9,6 +9,10 @@
 //! slowly with gamma), with a bisection step whenever a bracket side has no finite value (the
 //! equivalent loop unstable) or the bracket fails to halve.
 //!
+//! Degenerate plants have closed forms and skip the iteration: B1 = 0 (w reaches nothing) or
+//! C1 = D12 = 0 give the norm 0; C1 = 0 alone (z = D12 u, held) gives a gamma-independent
+//! equivalent plant, whose discrete norm is the sampled-data norm.
+//!
 //! Failure modes: an unstable sampled-data loop (error with its spectral radius), a controller of
 //! the wrong size (error), no convergence in `MAX_EVALUATIONS` levels (error).
 
@@ -84,6 +88,22 @@ pub fn sampled_data_norm(plant: &SampledDataPlant, k: &Dss, tol: f64, hint: Opti
         return Err(Error::numerical(format!(
             "the sampled-data closed loop is unstable (spectral radius {rho:.6} at the sampling instants): its norm is infinite"
         )));
+    }
+    // w reaching neither the state nor z, or z seeing nothing: T_zw = 0 (D11 = D21 = 0), and
+    // nu(gamma) = 0 at every level would leave the root finder nothing to bracket
+    let zero = |m: &la::M| la::norm_max(m) == 0.0;
+    if zero(&plant.b1) || zero(&plant.c1) && zero(&plant.d12) {
+        return Ok(SampledDataNorm { upper: 0.0, lower: 0.0, spectral_radius: rho, evaluations: 0 });
+    }
+    if zero(&plant.c1) {
+        // z = D12 u is held: the compressed operator is 0 and the equivalent plant does not
+        // depend on gamma (B1_g B1_g' = int_0^h e^{A t} B1 B1' e^{A' t} dt, C1_g = 0,
+        // D12_g = sqrt(h) D12), so the norm is its discrete norm, once
+        let Some(cl) = plant.equivalent_or_none(1.0)?.map(|eq| eq.close_loop(k)).transpose()? else {
+            return Err(Error::numerical("sampled-data norm: the held-output equivalent plant has no period maps"));
+        };
+        let n = NormEvaluator::new(&cl)?.norm()?;
+        return Ok(SampledDataNorm { upper: n.upper, lower: n.lower, spectral_radius: rho, evaluations: 1 });
     }
     // bracket: f(lo) >= 0 (a level at or below the intersample bound counts as f = +inf, so the
     // bound itself, a bisection of its own, is never needed), f(hi) < 0
