@@ -16,7 +16,7 @@ use sdrelay::plant::{Pulse, RelayParams};
 use sdrelay::sim::closed::Ctrl;
 
 mod common;
-use common::timed;
+use common::{paired, timed};
 
 fn main() {
     for pulse in [Pulse::Square, Pulse::Rrc] {
@@ -58,19 +58,23 @@ fn main() {
         );
         // (2) one 57 600-symbol BER point
         let spec = BerSpec::new(pulse, 2.0, 57600, 1);
-        let (t_point_fixed, r1) = timed(5, || run_point(&p, &fixed, &spec).unwrap());
         let vopts = VaryingOptions::default();
         let runner = Runner::Adaptive(d.q().clone());
-        let (t_point_adapt, r2) = timed(5, || run_point_varying(&p, &p, &runner, &spec, &vopts).unwrap());
+        let (t_point_fixed, t_point_adapt, ratio, r1, r2) =
+            paired(9, || run_point(&p, &fixed, &spec).unwrap(), || run_point_varying(&p, &p, &runner, &spec, &vopts).unwrap());
         println!(
-            "{:6} 57 600-symbol BER point: fixed (exact fast path) {:.1} ms, adaptive (per-sample simulation) {:.1} ms, ratio {:.2} ({} periods; errors {} / {})",
+            "{:6} 57 600-symbol BER point: fixed (exact fast path) {:.1} ms, adaptive (per-sample simulation) {:.1} ms, ratio {:.2} \
+             (medians of 9 alternating runs; {} periods; errors {} of {} bits / {} of {} bits counted after {:.0e} h)",
             pulse.name(),
             t_point_fixed * 1e3,
             t_point_adapt * 1e3,
-            t_point_adapt / t_point_fixed,
+            ratio,
             r1.periods,
             r1.errors,
-            r2.base.errors
+            r1.bits,
+            r2.base.errors,
+            r2.base.bits,
+            vopts.count_from
         );
     }
 }

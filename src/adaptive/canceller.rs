@@ -14,7 +14,7 @@
 //! the short one exceeds `guard_ratio` times the long one (the onset of an instability: e grows
 //! geometrically) it multiplies g by `guard_backoff`, makes the RLS forget, and ramps back.
 
-use super::estimator::{c, push_front, EstimatorOptions, Nlms, PemEstimator, StateIn, StateOut, Taps, C64, TAPS};
+use super::estimator::{c, EstimatorOptions, History, Nlms, PemEstimator, StateIn, StateOut, Taps, C64, TAPS};
 use crate::error::{Error, Result};
 use crate::linalg::{self as la};
 use crate::lti::Dss;
@@ -149,7 +149,7 @@ pub struct AdaptiveCanceller {
     q_dss: Dss,
     pub estimator: Estimator,
     /// u_d\[n - 1\], u_d\[n - 2\], ... newest first
-    u_hist: [C64; 16],
+    u_hist: History,
     first_lag: usize,
     gain: f64,
     ramp: f64,
@@ -191,7 +191,7 @@ impl AdaptiveCanceller {
             q: ctrl,
             q_dss: q.clone(),
             estimator,
-            u_hist: [C64::new(0.0, 0.0); 16],
+            u_hist: History::default(),
             first_lag,
             gain: opts.gain_start,
             ramp: (1.0 / opts.gain_start).ln() / opts.ramp_periods,
@@ -225,9 +225,10 @@ impl AdaptiveCanceller {
     #[inline]
     fn prepare(&self, yc: C64) -> (C64, f64, Guard, bool) {
         let taps = *self.taps();
+        let past = self.u_hist.window();
         let mut yhat = C64::new(0.0, 0.0);
         for i in 0..TAPS {
-            yhat += taps[i] * self.u_hist[self.first_lag - 1 + i];
+            yhat += taps[i] * past[self.first_lag - 1 + i];
         }
         let e = yc - yhat;
         let calibrating = self.stats.periods < self.calibration_periods;
@@ -277,7 +278,7 @@ impl AdaptiveCanceller {
             Estimator::Nlms(n) => n.update(e, u, calibrating),
             Estimator::Fixed(_) => {}
         }
-        push_front(&mut self.u_hist, u);
+        self.u_hist.push(u);
         self.stats.periods += 1;
         if self.gain < 1.0 {
             self.stats.reduced_gain_periods += 1;
@@ -350,7 +351,7 @@ impl AdaptiveCanceller {
     pub fn state(&self) -> Vec<f64> {
         let mut o = StateOut::default();
         o.0.extend(self.q.state());
-        o.cs(&self.u_hist);
+        self.u_hist.save(&mut o);
         for x in [self.gain, self.ramp, self.guard_backoff, self.stats.min_gain_after_start] {
             o.f(x);
         }
@@ -371,7 +372,7 @@ impl AdaptiveCanceller {
         let nq = self.q.state_len();
         self.q.set_state(&s[..nq.min(s.len())]);
         let mut i = StateIn::new(&s[nq.min(s.len())..]);
-        i.cs(&mut self.u_hist);
+        self.u_hist.load(&mut i);
         [self.gain, self.ramp, self.guard_backoff, self.stats.min_gain_after_start] = [i.f(), i.f(), i.f(), i.f()];
         self.ramp_done = i.n() != 0;
         [self.calibration_periods, self.stats.periods, self.stats.guard_events, self.stats.reduced_gain_periods] = [i.n(), i.n(), i.n(), i.n()];
@@ -396,7 +397,7 @@ impl SampledCanceller for AdaptiveCanceller {
         self.q.feedthrough().map(|row| row.map(|d| d * self.gain))
     }
     fn bounded(&self, limit: f64) -> bool {
-        self.q.bounded(limit) && self.u_hist.iter().chain(self.taps().iter()).all(|x| x.re.abs() < limit && x.im.abs() < limit)
+        self.q.bounded(limit) && self.u_hist.window().iter().chain(self.taps().iter()).all(|x| x.re.abs() < limit && x.im.abs() < limit)
     }
     /// Q's states and the internal model's FIR (u_d at lags 1 .. first_lag + TAPS - 1).
     fn order(&self) -> usize {

@@ -33,11 +33,49 @@ pub fn c(x: [f64; 2]) -> C64 {
     C64::new(x[0], x[1])
 }
 
-/// Shifts `hist` by one (newest first) and puts `x` in front.
-#[inline]
-pub fn push_front<const N: usize>(hist: &mut [C64; N], x: C64) {
-    hist.copy_within(0..N - 1, 1);
-    hist[0] = x;
+/// Length of every signal history the estimators and the canceller keep.
+pub const HISTORY: usize = 16;
+const _: () = assert!(WHITENER_ORDER == HISTORY && TAPS < HISTORY);
+
+/// The last [`HISTORY`] values of a complex signal, newest first, as one contiguous slice
+/// without shifting: each value is stored twice, at `head` and `head + HISTORY`, so
+/// `buf[head..head + HISTORY]` is always the window (a push is two stores instead of moving
+/// the whole window, which the per-sample loop did five times a period).
+#[derive(Clone, Debug)]
+pub struct History {
+    buf: [C64; 2 * HISTORY],
+    head: usize,
+}
+
+impl Default for History {
+    fn default() -> Self {
+        History { buf: [C64::new(0.0, 0.0); 2 * HISTORY], head: 0 }
+    }
+}
+
+impl History {
+    /// Puts `x` in front (the oldest value drops out).
+    #[inline]
+    pub fn push(&mut self, x: C64) {
+        self.head = if self.head == 0 { HISTORY - 1 } else { self.head - 1 };
+        self.buf[self.head] = x;
+        self.buf[self.head + HISTORY] = x;
+    }
+    /// x\[n - 1\], ..., x\[n - HISTORY\] (newest first).
+    #[inline]
+    pub fn window(&self) -> &[C64; HISTORY] {
+        self.buf[self.head..self.head + HISTORY].try_into().expect("the window has HISTORY values")
+    }
+    pub(crate) fn save(&self, o: &mut StateOut) {
+        o.cs(self.window());
+    }
+    pub(crate) fn load(&mut self, i: &mut StateIn) {
+        let mut w = [C64::new(0.0, 0.0); HISTORY];
+        i.cs(&mut w);
+        self.head = 0;
+        self.buf[..HISTORY].copy_from_slice(&w);
+        self.buf[HISTORY..].copy_from_slice(&w);
+    }
 }
 
 /// Levinson-Durbin for the Hermitian Toeplitz normal equations r\[j\] = sum_i a_i r\[j - i\],
@@ -78,7 +116,7 @@ pub struct Whitener {
     r: [C64; WHITENER_ORDER],
     r0: f64,
     /// the signal's past, newest first: x\[n - 1\], ..., x\[n - P\]
-    hist: [C64; WHITENER_ORDER],
+    hist: History,
     /// the current predictor a_1..a_P (zero: no whitening yet)
     pub a: [C64; WHITENER_ORDER],
     lambda: f64,
@@ -100,7 +138,7 @@ impl Whitener {
         Whitener {
             r: [z; WHITENER_ORDER],
             r0: 0.0,
-            hist: [z; WHITENER_ORDER],
+            hist: History::default(),
             a: [z; WHITENER_ORDER],
             lambda: 1.0 - 1.0 / memory.max(1.0),
             floor,
@@ -116,10 +154,10 @@ impl Whitener {
     pub fn observe(&mut self, x: C64) {
         let l = self.lambda;
         self.r0 = l * self.r0 + x.norm_sqr();
-        for (ri, h) in self.r.iter_mut().zip(&self.hist) {
+        for (ri, h) in self.r.iter_mut().zip(self.hist.window()) {
             *ri = *ri * l + x * h.conj();
         }
-        push_front(&mut self.hist, x);
+        self.hist.push(x);
         self.samples += 1;
         self.since += 1;
         if self.since >= self.refresh && self.samples >= self.warmup {
@@ -161,10 +199,14 @@ impl Rls {
         let err = t - phi.dot(&self.theta);
         let pc = self.p * phi.conjugate();
         let denom = self.lambda + phi.dot(&pc).re;
-        let k = pc / C64::new(denom, 0.0);
+        // one division a sample: the 20 complex divisions by real numbers this replaced were a
+        // fifth of the canceller's time (the estimate moves in its last bits only)
+        let inv_denom = 1.0 / denom;
+        let k = pc.map(|x| x * inv_denom);
         self.theta += k * err;
         // P = (P - k phi^T P) / lambda; phi^T P = (P^H conj phi)^T = pc^H for Hermitian P
-        self.p = (self.p - k * pc.adjoint()) / C64::new(self.lambda, 0.0);
+        let inv_lambda = 1.0 / self.lambda;
+        self.p = (self.p - k * pc.adjoint()).map(|x| x * inv_lambda);
         // keep P Hermitian (rounding would otherwise let it drift off and the RLS diverge)
         self.updates = self.updates.wrapping_add(1);
         if self.updates.is_multiple_of(16) {
@@ -186,24 +228,23 @@ pub struct PemEstimator {
     pub whitener: Whitener,
     pub rls: Rls,
     /// y_d\[n - 1..n - P\], newest first
-    y_hist: [C64; WHITENER_ORDER],
+    y_hist: History,
     /// u_d\[n - 1..n - P\]
-    u_hist: [C64; WHITENER_ORDER],
+    u_hist: History,
     /// filtered u: uf\[n - 1\], ..., uf\[n - first_lag - TAPS + 1\] (only lags >= first_lag are used)
-    uf_hist: [C64; 16],
+    uf_hist: History,
     first_lag: usize,
 }
 
 impl PemEstimator {
     pub fn new(theta0: Taps, first_lag: usize, opts: &EstimatorOptions) -> PemEstimator {
         assert!(first_lag >= 1 && first_lag + TAPS <= 16, "lags beyond the filtered-u history");
-        let z = C64::new(0.0, 0.0);
         PemEstimator {
             whitener: Whitener::new(opts.whitener_memory, opts.whitener_floor, opts.whitener_refresh, opts.whitener_warmup),
             rls: Rls::new(theta0, opts.p0, opts.forgetting),
-            y_hist: [z; WHITENER_ORDER],
-            u_hist: [z; WHITENER_ORDER],
-            uf_hist: [z; 16],
+            y_hist: History::default(),
+            u_hist: History::default(),
+            uf_hist: History::default(),
             first_lag,
         }
     }
@@ -215,7 +256,8 @@ impl PemEstimator {
     /// The regressor: filtered u at lags first_lag .. first_lag + TAPS - 1.
     #[inline]
     fn regressor(&self) -> Taps {
-        Taps::from_fn(|i, _| self.uf_hist[self.first_lag - 1 + i])
+        let w = self.uf_hist.window();
+        Taps::from_fn(|i, _| w[self.first_lag - 1 + i])
     }
 
     /// One period: y_d\[n\], the residual e\[n\], the output u_d\[n\]. While `calibrating`
@@ -226,14 +268,14 @@ impl PemEstimator {
         if calibrating {
             self.whitener.observe(e);
         } else {
-            let yf = self.whitener.apply(y, &self.y_hist);
+            let yf = self.whitener.apply(y, self.y_hist.window());
             let phi = self.regressor();
             self.rls.update(&phi, yf);
         }
-        let uf = self.whitener.apply(u, &self.u_hist);
-        push_front(&mut self.uf_hist, uf);
-        push_front(&mut self.y_hist, y);
-        push_front(&mut self.u_hist, u);
+        let uf = self.whitener.apply(u, self.u_hist.window());
+        self.uf_hist.push(uf);
+        self.y_hist.push(y);
+        self.u_hist.push(u);
     }
 }
 
@@ -241,7 +283,7 @@ impl PemEstimator {
 #[derive(Clone, Debug)]
 pub struct Nlms {
     pub theta: Taps,
-    u_hist: [C64; 16],
+    u_hist: History,
     mu: f64,
     first_lag: usize,
 }
@@ -249,12 +291,13 @@ pub struct Nlms {
 impl Nlms {
     pub fn new(theta0: Taps, first_lag: usize, mu: f64) -> Nlms {
         assert!(first_lag >= 1 && first_lag + TAPS <= 16);
-        Nlms { theta: theta0, u_hist: [C64::new(0.0, 0.0); 16], mu, first_lag }
+        Nlms { theta: theta0, u_hist: History::default(), mu, first_lag }
     }
     /// The regressor of the coming sample.
     #[inline]
     pub fn regressor(&self) -> Taps {
-        Taps::from_fn(|i, _| self.u_hist[self.first_lag - 1 + i])
+        let w = self.u_hist.window();
+        Taps::from_fn(|i, _| w[self.first_lag - 1 + i])
     }
     /// e\[n\] = y_d\[n\] - phi^T theta (the canceller's residual, a priori) and u_d\[n\];
     /// `hold`: keep the taps.
@@ -266,7 +309,7 @@ impl Nlms {
             let step = self.mu / (pw + 1e-300);
             self.theta += phi.conjugate() * (e * step);
         }
-        push_front(&mut self.u_hist, u);
+        self.u_hist.push(u);
     }
 }
 
@@ -318,7 +361,7 @@ impl Whitener {
     fn save(&self, o: &mut StateOut) {
         o.cs(&self.r);
         o.f(self.r0);
-        o.cs(&self.hist);
+        self.hist.save(o);
         o.cs(&self.a);
         o.f(self.lambda);
         o.f(self.floor);
@@ -330,7 +373,7 @@ impl Whitener {
     fn load(&mut self, i: &mut StateIn) {
         i.cs(&mut self.r);
         self.r0 = i.f();
-        i.cs(&mut self.hist);
+        self.hist.load(i);
         i.cs(&mut self.a);
         self.lambda = i.f();
         self.floor = i.f();
@@ -360,28 +403,28 @@ impl PemEstimator {
     pub fn save(&self, o: &mut StateOut) {
         self.whitener.save(o);
         self.rls.save(o);
-        o.cs(&self.y_hist);
-        o.cs(&self.u_hist);
-        o.cs(&self.uf_hist);
+        self.y_hist.save(o);
+        self.u_hist.save(o);
+        self.uf_hist.save(o);
     }
     pub fn load(&mut self, i: &mut StateIn) {
         self.whitener.load(i);
         self.rls.load(i);
-        i.cs(&mut self.y_hist);
-        i.cs(&mut self.u_hist);
-        i.cs(&mut self.uf_hist);
+        self.y_hist.load(i);
+        self.u_hist.load(i);
+        self.uf_hist.load(i);
     }
 }
 
 impl Nlms {
     pub fn save(&self, o: &mut StateOut) {
         o.cs(self.theta.as_slice());
-        o.cs(&self.u_hist);
+        self.u_hist.save(o);
         o.f(self.mu);
     }
     pub fn load(&mut self, i: &mut StateIn) {
         i.cs(self.theta.as_mut_slice());
-        i.cs(&mut self.u_hist);
+        self.u_hist.load(i);
         self.mu = i.f();
     }
 }

@@ -364,11 +364,14 @@ impl AnalogRelay {
     #[inline]
     pub fn apply_z(m: &StepMats, z: &mut [f64], o: &mut [f64]) -> [f64; 2] {
         let n = o.len() - 2;
-        o.iter_mut().for_each(|v| *v = 0.0);
-        if z.len() == m.fused_zoh.cols {
-            m.fused_zoh.mul_add(z, o);
-        } else {
-            m.fused.mul_add(z, o);
+        let fused = if z.len() == m.fused_zoh.cols { &m.fused_zoh } else { &m.fused };
+        // Fm::mul_add into zeros, row by row, without clearing o first (0 + s: the same rounding)
+        for (oi, row) in o.iter_mut().zip(fused.data.chunks_exact(fused.cols)) {
+            let mut s = 0.0;
+            for (a, b) in row.iter().zip(&*z) {
+                s += a * b;
+            }
+            *oi = 0.0 + s;
         }
         z[..n].copy_from_slice(&o[..n]);
         [o[n], o[n + 1]]

@@ -78,9 +78,12 @@ pub struct Ctrl {
     cu: Fm,
     du: [[f64; 2]; 2],
     upd: Fm,
-    /// [xi; y; u]
+    /// states xi
+    n: usize,
+    /// [xi; y; u], and the buffer the update writes the next xi into (then the two swap: no
+    /// copy of the state a sample)
     z: Vec<f64>,
-    tmp: Vec<f64>,
+    next: Vec<f64>,
 }
 
 fn check_2x2(k: &Dss, name: &str) -> Result<()> {
@@ -128,7 +131,7 @@ fn mv2(a: [[f64; 2]; 2], x: [f64; 2]) -> [f64; 2] {
 impl Ctrl {
     fn build(cu: M, du: M, upd: M) -> Ctrl {
         let n = cu.ncols();
-        Ctrl { cu: Fm::from_m(&cu), du: mat2(&Fm::from_m(&du)), upd: Fm::from_m(&upd), z: vec![0.0; n + 4], tmp: vec![0.0; n] }
+        Ctrl { cu: Fm::from_m(&cu), du: mat2(&Fm::from_m(&du)), upd: Fm::from_m(&upd), n, z: vec![0.0; n + 4], next: vec![0.0; n + 4] }
     }
 
     /// The runtime form of `c` (None for [`Canceller::Bypass`], which has no canceller).
@@ -169,21 +172,26 @@ impl Ctrl {
     /// (u0, Dk) with u_d = u0 + Dk y_d.
     #[inline]
     fn affine(&self) -> ([f64; 2], [[f64; 2]; 2]) {
-        let n = self.tmp.len();
-        (self.cu.mul2(&self.z[..n]), self.du)
+        (self.cu.mul2(&self.z[..self.n]), self.du)
     }
 
     /// State update once y_d and u_d of the period are known.
     #[inline]
     fn update(&mut self, y: [f64; 2], u: [f64; 2]) {
-        let n = self.tmp.len();
+        let n = self.n;
         if n == 0 {
             return;
         }
-        self.z[n..].copy_from_slice(&[y[0], y[1], u[0], u[1]]);
-        self.tmp.iter_mut().for_each(|t| *t = 0.0);
-        self.upd.mul_add(&self.z, &mut self.tmp);
-        self.z[..n].copy_from_slice(&self.tmp);
+        [self.z[n], self.z[n + 1], self.z[n + 2], self.z[n + 3]] = [y[0], y[1], u[0], u[1]];
+        // row by row as Fm::mul_add into zeros (0 + s: the same rounding, the sign of a zero included)
+        for (t, row) in self.next[..n].iter_mut().zip(self.upd.data.chunks_exact(self.upd.cols)) {
+            let mut s = 0.0;
+            for (a, b) in row.iter().zip(&self.z) {
+                s += a * b;
+            }
+            *t = 0.0 + s;
+        }
+        std::mem::swap(&mut self.z, &mut self.next);
     }
 
     /// u_d for the sample y_d (when y_d does not depend on u_d), without changing the state.
@@ -209,24 +217,24 @@ impl Ctrl {
 
     /// Whether every state is finite and below `limit` in magnitude.
     pub fn bounded(&self, limit: f64) -> bool {
-        self.z[..self.tmp.len()].iter().all(|v| v.abs() < limit)
+        self.z[..self.n].iter().all(|v| v.abs() < limit)
     }
 
     /// Heap bytes held (for memory reports).
     pub fn heap_bytes(&self) -> usize {
-        8 * (self.cu.data.len() + self.upd.data.len() + self.z.len() + self.tmp.len())
+        8 * (self.cu.data.len() + self.upd.data.len() + self.z.len() + self.next.len())
     }
 
     /// Number of states the canceller runs (after the reduction).
     pub fn state_len(&self) -> usize {
-        self.tmp.len()
+        self.n
     }
     pub fn state(&self) -> Vec<f64> {
-        self.z[..self.tmp.len()].to_vec()
+        self.z[..self.n].to_vec()
     }
     /// Restores the state written by [`Ctrl::state`] (`s.len()` must be [`Ctrl::state_len`]).
     pub fn set_state(&mut self, s: &[f64]) {
-        let n = self.tmp.len();
+        let n = self.n;
         self.z[..n].copy_from_slice(s);
     }
 }
