@@ -150,6 +150,64 @@ fn varying_simulation_agrees_with_the_exact_simulator() {
     }
 }
 
+/// Under `--drift` the fixed cancellers (proposed, robust, discrete) run in the per-sample form
+/// u_d = Q (y_d - FIR(taps) u_d) with the nominal channel's taps, not the exact simulator's
+/// internal model Q (y_d - G22 u_d). On a static channel the two are the same loop to round-off:
+/// u_d per period against the exact event-driven simulator (`sim::events`, its own stepping),
+/// single path and two paths (L = h and 2.5 h), both pulses. Measured over 3000 periods: 4e-15 to
+/// 2.0e-12 of max |u_d| (the loop gain, 300, amplifies the two steppings' rounding). A nominal path beyond the FIR's lags is refused by name, not dropped.
+#[test]
+fn per_sample_fixed_cancellers_are_the_exact_loop() {
+    use sdrelay::adaptive::runtime::nominal_taps;
+    use sdrelay::plant::PathsSpec;
+    use sdrelay::sim::closed::{Grids, Waveform};
+    use sdrelay::sim::events::EventLoop;
+    use sdrelay::sim::plant::PlantSim;
+    let eye = Dss { a: la::zeros(0, 0), b: la::zeros(0, 2), c: la::zeros(2, 0), d: la::eye(2) };
+    let mut rng = Rng::new(5, 0);
+    let vs: Vec<[f64; 2]> = (0..3000).map(|_| [rng.normal(), rng.normal()]).collect();
+    for pulse in [Pulse::Square, Pulse::Rrc] {
+        let (d, robust) = (PulseDesign::new(pulse, 0).unwrap(), PulseDesign::robust(pulse, 0, 0.1).unwrap());
+        for paths in [None, Some("0.15:1,0.003:2.5")] {
+            let mut p = RelayParams::preset(pulse);
+            if let Some(spec) = paths {
+                p.set_paths(&spec.parse::<PathsSpec>().unwrap().0).unwrap();
+            }
+            let (taps, lag) = nominal_taps(&p).unwrap();
+            for (kind, q) in [(Kind::Proposed, d.q()), (Kind::Robust, robust.q()), (Kind::Discrete, &eye)] {
+                let exact = match kind {
+                    Kind::Robust => canceller(kind, &robust, &p).unwrap(),
+                    _ => canceller(kind, &d, &p).unwrap(),
+                };
+                let mut l = EventLoop::new(&p, Some(exact), 0.0, false).unwrap();
+                let mut plant = PlantSim::new(&p, Grids { v_per_period: 1, rx_per_period: 1 }).unwrap();
+                let mut fir = AdaptiveCanceller::fixed(q, taps, lag).unwrap();
+                let wave = Waveform { per_period: 1, start: &vs, slope: &[] };
+                let (mut bins, mut worst, mut top) = (vec![], 0.0f64, 0.0f64);
+                for (n, v) in vs.iter().enumerate() {
+                    let t = n as f64;
+                    l.process_due(t, *v).unwrap();
+                    let want = l.held();
+                    l.advance(t, t + 1.0, *v).unwrap();
+                    let (y, _) = plant.sample(*v).unwrap();
+                    let got = fir.sample(y);
+                    plant.hold(got, &wave, n, &mut bins);
+                    worst = worst.max((got[0] - want[0]).abs()).max((got[1] - want[1]).abs());
+                    top = top.max(want[0].abs()).max(want[1].abs());
+                }
+                assert!(top > 1e-2 && worst <= 1e-11 * top, "{pulse:?} {kind:?} paths {paths:?}: |du_d| {worst:.2e} of {top:.2e}");
+            }
+        }
+    }
+    // a nominal second path at L = 6 h lies beyond the model's lags 2..5
+    let mut p = RelayParams::preset(Pulse::Square);
+    p.set_paths(&"0.15:1,0.03:6".parse::<PathsSpec>().unwrap().0).unwrap();
+    let spec = BerSpec::new(Pulse::Square, 6.0, 640, 1);
+    let d = PulseDesign::new(Pulse::Square, 0).unwrap();
+    let e = run_point_varying(&p, &p, &Runner::Fixed { q: d.q().clone(), model: true }, &spec, &VaryingOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("`L`") && e.contains("lag 7") && e.contains("lags 2..5"), "{e}");
+}
+
 /// The paper's fixed canceller diverges in the standard scenario (the second path alone is 45x
 /// its tolerable error), within the first periods.
 #[test]

@@ -164,6 +164,27 @@ pub fn run_point_varying(
             }
         }
     }
+    // the FIR internal model holds lags first_lag .. first_lag + TAPS - 1: a nominal tap outside
+    // them (a path delay beyond the window, a slow P's tail) would be dropped silently, and the
+    // fixed cancellers would no longer be the exact simulator's
+    let sized: Vec<(usize, f64)> = nom_resp
+        .iter()
+        .zip(&nom_now)
+        .flat_map(|(resp, now)| resp.iter().map(move |&(lag, m)| (lag, (tap_complex(now.gain) * tap_complex(m)).norm())))
+        .collect();
+    let top = sized.iter().map(|x| x.1).fold(0.0, f64::max);
+    if let Some(&(lag, size)) = sized.iter().find(|&&(lag, size)| !(first_lag..first_lag + TAPS).contains(&lag) && size > 1e-12 * top) {
+        return Err(Error::param(
+            "L",
+            format!(
+                "the per-sample cancellers' internal model holds lags {first_lag}..{} of the nominal loop-back, which has a tap of {:.2e} \
+                 (relative to its largest) at lag {lag}: the model would drop it; keep the nominal path delays within {} h of the main one",
+                first_lag + TAPS - 1,
+                size / top,
+                TAPS - 1
+            ),
+        ));
+    }
     let mut canc = match runner {
         Runner::Adaptive(q) => AdaptiveCanceller::new(q, theta0, first_lag, false, &opts.adaptive)?,
         Runner::Lms => AdaptiveCanceller::new(&eye_q(), theta0, first_lag, true, &opts.adaptive)?,
