@@ -213,7 +213,10 @@ def simulate(v, dt: float, channel=None, **kwargs) -> Simulation:
     to simulate. ``channel`` (shape (T, 2): a2 gain scale and carrier phase offset in degrees per
     input sample) drifts the true channel as the FMUs' ``channel_gain_scale`` and
     ``channel_phase_deg`` do: the value given with the sample at a sampling instant holds until
-    the next one (piecewise constant per period; dt must divide h)."""
+    the next one (piecewise constant per period; dt must divide h). ``drift`` (a ``--drift`` spec
+    such as ``"standard"``) drifts it instead, as ``ber`` does: the scenario's channel at each
+    sampling instant n h, held over the period, its ``path:`` items added to the true channel
+    only (dt must divide h; delay changes ``L@K`` are refused here)."""
     ch = None
     if channel is not None:
         ch = np.ascontiguousarray(np.asarray(channel, dtype=np.float64))

@@ -172,21 +172,23 @@ fn simulate<'py>(py: Python<'py>, argv: Vec<String>, v: &[u8], dt: f64, channel:
         if channel.as_ref().is_some_and(|c| c.len() != v.len()) {
             return Err(sdrelay::Error::param("channel", "needs one (gain scale, phase deg) pair per input sample").into());
         }
-        if channel.is_some() && opts.drift.as_ref().is_some_and(|d| !d.is_static()) {
+        let drifting = opts.drift.as_ref().is_some_and(|d| !d.is_static());
+        if channel.is_some() && drifting {
             return Err(sdrelay::Error::param("channel", "give a drift scenario or a channel, not both").into());
         }
-        if channel.is_some() && ((1.0 / dt).round() * dt - 1.0).abs() > 1e-12 {
+        if (channel.is_some() || drifting) && ((1.0 / dt).round() * dt - 1.0).abs() > 1e-12 {
             return Err(sdrelay::Error::param(
                 "dt",
                 format!("with a drift the input samples must fall on the sampling instants (dt = h / k), got {dt}"),
             )
             .into());
         }
-        let mut sim = opts.event_loop()?;
+        let (mut sim, scenario) = opts.event_loop()?;
+        let mut now = vec![sdrelay::sim::scenario::PathNow { gain: [[0.0; 2]; 2], delay: 0.0 }; scenario.as_ref().map_or(0, |c| c.len())];
         let mut out = Vec::with_capacity(v.len() / 2 * 10 * 8);
         for (k, vk) in v.chunks_exact(2).enumerate() {
             let (t, vk) = (k as f64 * dt, [vk[0], vk[1]]);
-            if sim.next_sample().is_some_and(|ts| sim.is_due(ts, t)) {
+            if let Some(ts) = sim.next_sample().filter(|&ts| sim.is_due(ts, t)) {
                 // the channel given with this input sample holds from this instant on
                 if let Some(ch) = &channel {
                     let (scale, deg) = (ch[2 * k], ch[2 * k + 1]);
@@ -198,6 +200,12 @@ fn simulate<'py>(py: Python<'py>, argv: Vec<String>, v: &[u8], dt: f64, channel:
                         .into());
                     }
                     let gains = sim.params.drifted_path_gains(scale, deg);
+                    sim.set_path_gains(&gains)?;
+                }
+                // the scenario's channel at this instant (t in h), held over the period
+                if let Some(c) = &scenario {
+                    c.at(ts / sim.params.h, &mut now);
+                    let gains: Vec<_> = now.iter().map(|p| sdrelay::linalg::from_rows(&[p.gain[0].to_vec(), p.gain[1].to_vec()])).collect();
                     sim.set_path_gains(&gains)?;
                 }
             }

@@ -131,13 +131,20 @@ impl LoopOpts {
 
     /// The event-driven loop (`sdrelay.simulate`, the engine of the FMUs) with any canceller but
     /// the ideal relay and LMS (adaptive: the library's, designed Q as in `ber`, starting from
-    /// the nominal single path). A drift scenario is not taken here (give the channel per
-    /// sample to `sdrelay.simulate` instead).
-    pub fn event_loop(&self) -> Result<crate::sim::events::EventLoop> {
-        if self.drift.as_ref().is_some_and(|d| !d.is_static()) {
+    /// the nominal single path), and with a drift scenario its true channel: the loop carries the
+    /// relay's paths, then the scenario's `path:` items (the canceller does not know them), and
+    /// the caller sets the gains [`Channel::at`](crate::sim::scenario::Channel::at) gives at
+    /// each sampling instant n h, held over the period (the per-sample simulation's rule).
+    /// Delay changes (`L@K`) are refused: the event loop's transport delays are fixed.
+    pub fn event_loop(&self) -> Result<(crate::sim::events::EventLoop, Option<crate::sim::scenario::Channel>)> {
+        let drift = self.drift.as_ref().filter(|d| !d.is_static());
+        if drift.is_some_and(|d| d.moves_delays()) {
             return Err(Error::param(
                 "drift",
-                "the event-driven loop takes a per-sample channel (sdrelay.simulate(channel=...)), not a drift scenario",
+                format!(
+                    "scenario `{}` moves a delay (L@K): the event-driven loop keeps its delays; run it in `ber` (the per-sample simulation)",
+                    drift.map_or("", |d| d.spec.as_str())
+                ),
             ));
         }
         let (truth, k) = match self.kind {
@@ -149,7 +156,11 @@ impl LoopOpts {
             Kind::Lms => return Err(Error::param("canceller", "the LMS baseline runs in `ber` only")),
             _ => self.build()?,
         };
-        crate::sim::events::EventLoop::new(&truth, Some(k), 0.0, false)
+        let Some(drift) = drift else { return Ok((crate::sim::events::EventLoop::new(&truth, Some(k), 0.0, false)?, None)) };
+        let channel = drift.bind(&truth)?;
+        let mut with_paths = truth.clone();
+        with_paths.extra_paths.extend(drift.extra_paths.iter().cloned());
+        Ok((crate::sim::events::EventLoop::new(&with_paths, Some(k), 0.0, false)?, Some(channel)))
     }
 }
 

@@ -100,6 +100,47 @@ def test_simulate_discrete_canceller_cancels_at_the_samples():
     assert np.all(s2.u_d[1:4] == s2.u_d[1]) and np.all(np.isfinite(s2.y))
 
 
+def test_simulate_runs_a_drift_scenario():
+    """`drift` takes the library's scenario (the `--drift` grammar) into the event-driven loop.
+    A gain and phase drift equals the same drift given per sample as (gain scale, phase) computed
+    here from the scenario's formulas (the issue's a2(t) and phase ramp, time-compressed so that
+    they move within the run), to round-off; a `path:` item equals that path given in the true
+    channel only (paths= with the canceller's design_paths=); the CLI's refusals carry over."""
+    rng = np.random.default_rng(8)
+    n = 3000
+    v = 0.5 * rng.standard_normal((n, 2))
+    t = np.arange(n, dtype=float)
+    for canceller, amp, ramp in [("adaptive", 0.10, 20.0), ("proposed", 0.002, 0.1)]:
+        spec = f"a2:sin:{amp}:2e3,phase:ramp:{ramp}:2e3,a2:step:0.02:1.5e3"
+        if canceller == "proposed":
+            spec = spec.replace("0.02", "0.001")  # inside the paper canceller's stable range
+        step = 0.02 if canceller == "adaptive" else 0.001
+        scale = (1 + amp * np.sin(2 * np.pi * t / 2e3)) * (1 + step * (t >= 1.5e3))
+        channel = np.stack([scale, ramp * t / 2e3], axis=1)
+        s = sdrelay.simulate(v, 1.0, canceller=canceller, drift=spec)
+        ref = sdrelay.simulate(v, 1.0, canceller=canceller, channel=channel)
+        top = np.abs(ref.u_d).max()
+        assert top > 0 and np.all(np.isfinite(s.u_d))
+        np.testing.assert_allclose(s.u_d, ref.u_d, rtol=0, atol=1e-9 * top)
+        np.testing.assert_allclose(s.y, ref.y, rtol=0, atol=1e-9 * np.abs(ref.y).max())
+        assert np.abs(sdrelay.simulate(v, 1.0, canceller=canceller).y - s.y).max() > 1e-6 * np.abs(s.y).max()
+    a = sdrelay.simulate(v, 1.0, canceller="adaptive", drift="path:0.03:2.5")
+    b = sdrelay.simulate(v, 1.0, canceller="adaptive", paths="0.15:1,0.03:2.5", design_paths="0.15:1")
+    np.testing.assert_allclose(a.y, b.y, rtol=0, atol=1e-12 * np.abs(b.y).max())
+    std = sdrelay.simulate(v, 0.5, canceller="adaptive", drift="standard")
+    assert std.u_d.shape == (n, 2) and np.all(np.isfinite(std.y))
+    for kw, param, text in [
+        (dict(drift="standard,L@2:ramp:0.5:1e6"), "drift", "moves a delay"),
+        (dict(drift="standard", channel=np.ones((n, 2))), "channel", "not both"),
+        (dict(drift="a2:sin:0.1:1e3"), "dt", "sampling instants"),
+        (dict(drift="a2:sine:0.1:1e6"), "drift", "unknown shape `sine`"),
+    ]:
+        dt = 0.3 if param == "dt" else 1.0
+        with pytest.raises(sdrelay.ParameterError, match=text) as e:
+            sdrelay.simulate(v, dt, canceller="adaptive", **kw)
+        assert e.value.parameter == param
+
+
 def test_stable_range_edges():
     r = sdrelay.stable_range("a2", pulse="square", canceller="proposed")
     assert r["low"] < 2000.0 < r["high"] and not r["low_open"]
