@@ -81,6 +81,15 @@ fn bad_inputs_name_the_cause() {
     assert!(e.contains("`method`") && e.contains("robust"), "{e}");
     let e = design_preset(Pulse::Square, 2000.0, &DesignOptions { tol: 1e-10, ..exact_opts() }).unwrap_err().to_string();
     assert!(e.contains("`tol`"), "{e}");
+    // eps below 1e-5: the central controller's Riccati solutions lose digits (refused), while
+    // gamma is flat between 1e-4 and 1e-5 (measured 5.0e-6 square, 6e-8 RRC)
+    let e = design_preset(Pulse::Square, 2000.0, &DesignOptions { eps: 1e-6, ..exact_opts() }).unwrap_err().to_string();
+    assert!(e.contains("`eps`") && e.contains("below 1e-5") && e.contains("Riccati"), "{e}");
+    for pulse in [Pulse::Square, Pulse::Rrc] {
+        let g: Vec<f64> =
+            [1e-4, 1e-5].iter().map(|&eps| design_preset(pulse, 2000.0, &DesignOptions { eps, ..exact_opts() }).unwrap().gamma).collect();
+        assert!((g[1] / g[0] - 1.0).abs() < 2e-5, "{pulse:?}: gamma {g:?} not flat in eps");
+    }
     // gamma at or below the intersample bound: no sampled controller can reach it
     let p = SampledDataPlant::relay_youla_plant(&RelayParams::preset(Pulse::Square), 0).unwrap();
     let beta = p.intersample_bound().unwrap();

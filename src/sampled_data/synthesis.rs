@@ -16,7 +16,8 @@
 //! eps-regularised problem; the optimum of the singular one is its limit as eps -> 0 (flat in
 //! eps once eps is small, as for the FSFH design).
 //!
-//! Refused up front (`ExactProblem::new`): an open-loop mode on or outside the unit circle at the
+//! Refused up front (`ExactProblem::new`): eps below [`MIN_EPS`] (the synthesis loses digits and
+//! returns ever larger levels, then none; measured on the relay); an open-loop mode on or outside the unit circle at the
 //! sampling instants that the held u cannot reach or the sampled y does not see; no controller
 //! stabilises such a loop (the error names the mode).
 
@@ -30,6 +31,8 @@ use faer::c64;
 
 /// Most levels the gamma iteration tries.
 const MAX_LEVELS: usize = 200;
+/// Smallest regularisation accepted (see [`ExactProblem::new`]).
+pub const MIN_EPS: f64 = 1e-5;
 
 /// The outcome of the gamma iteration.
 #[derive(Clone, Debug)]
@@ -89,6 +92,18 @@ impl ExactProblem {
     pub fn new(plant: SampledDataPlant, eps: f64) -> Result<ExactProblem> {
         if !(eps.is_finite() && eps > 0.0 && eps <= 1.0) {
             return Err(Error::param("eps", format!("must be in (0, 1], got {eps}")));
+        }
+        if eps < MIN_EPS {
+            return Err(Error::param(
+                "eps",
+                format!(
+                    "{eps:e} is below {MIN_EPS:e}: the equivalent plant's only measurement noise is the eps channel, whose weight \
+                     eps^2 = {:.0e} against the plant's unit-scale terms leaves the Riccati solutions of the central controller short of \
+                     digits, and levels that are achievable fail (measured on the relay: gamma +0.06 % at eps = 1e-6, +2 % at 1e-7, no \
+                     controller at 1e-8); gamma is flat to 5e-6 between 1e-4 and 1e-5",
+                    eps * eps
+                ),
+            ));
         }
         let sampled = plant.sampled_loop()?;
         let describe = |lambda: c64| {
