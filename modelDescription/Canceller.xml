@@ -68,6 +68,8 @@
 
     <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
+
+    <Float64 name="delay" valueReference="170" causality="parameter" variability="fixed" start="0" declaredType="Time" description="computational delay d: the sample taken at t0 + n h is output from t0 + n h + d on, and the internal model is designed for it (the relay output is then the undelayed one delayed by d). 0: u_d[n] at the sampling instant itself, from the y set there (direct feedthrough). d = the communication step, or h, makes Canceller + RelayPlant exact under Jacobi masters (every step dt that divides d and h); 0 &lt;= d &lt;= h, a whole multiple of h/N"/>
   </ModelVariables>
 
   <ModelStructure>

@@ -49,6 +49,13 @@ pub struct DesignOptions {
     /// up to this (0: the nominal design)
     #[serde(default)]
     pub robust: f64,
+    /// computational delay d in [0, h] (time, a whole multiple of h/N): the sample taken at
+    /// n h is held from n h + d on (`RelayParams::with_computational_delay`), as in a
+    /// co-simulation master that passes the canceller's output one communication step later.
+    /// The internal model G22 is that of the delayed loop, Q is the nominal one (it does not
+    /// depend on the loop-back): the relay output is the undelayed design's, delayed by d
+    #[serde(default)]
+    pub delay: f64,
 }
 
 /// How the canceller is synthesised.
@@ -87,7 +94,7 @@ pub const MAX_GRID_POINTS: usize = 100_000;
 
 impl Default for DesignOptions {
     fn default() -> Self {
-        DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 0, grid_points: 32, method: Method::Fsfh, robust: 0.0 }
+        DesignOptions { n: 16, m: 0, eps: 1e-4, tol: 1e-6, fine_n: 0, grid_points: 32, method: Method::Fsfh, robust: 0.0, delay: 0.0 }
     }
 }
 
@@ -278,15 +285,23 @@ pub fn design_for_pulse(params: &RelayParams, pulse: Pulse, opts: &DesignOptions
     design_with_pulse(params, opts, Some(pulse))
 }
 
+/// With a computational delay (`DesignOptions::delay`) the design runs on the loop the delayed
+/// canceller closes (`RelayParams::with_computational_delay`); the record keeps the physical
+/// parameters and the delay.
 fn design_with_pulse(params: &RelayParams, opts: &DesignOptions, pulse: Option<Pulse>) -> Result<Design> {
     opts.validate()?;
-    if opts.method == Method::Exact {
-        return design_exact(params, opts, pulse);
-    }
-    let mut d = if opts.robust > 0.0 { crate::robust::design(params, opts, pulse)? } else { design_core(params, opts, pulse, None)? };
-    let t = Instant::now();
-    d.sampled_data_hinf = sampled_data_hinf(params, &d.internal_model.q, opts, Some(d.closed_loop_hinf))?;
-    d.timing.sampled_data = t.elapsed();
+    let physical = params;
+    let params = &params.with_computational_delay(opts.delay, opts.n)?;
+    let mut d = if opts.method == Method::Exact {
+        design_exact(params, opts, pulse)?
+    } else {
+        let mut d = if opts.robust > 0.0 { crate::robust::design(params, opts, pulse)? } else { design_core(params, opts, pulse, None)? };
+        let t = Instant::now();
+        d.sampled_data_hinf = sampled_data_hinf(params, &d.internal_model.q, opts, Some(d.closed_loop_hinf))?;
+        d.timing.sampled_data = t.elapsed();
+        d
+    };
+    d.params = physical.clone();
     Ok(d)
 }
 

@@ -254,6 +254,29 @@ impl RelayParams {
         Ok(())
     }
 
+    /// The loop as a canceller with a computational delay `d` sees it: the sample taken at n h
+    /// reaches the hold at n h + d (a co-simulation master's communication step, MATLAB
+    /// `sdhinfnorm`'s `delay` in time), so every loop-back path's delay grows by d while its
+    /// carrier phase stays the physical one (the delay is in the baseband processing, not on
+    /// the air). The relay output of the real loop is this loop's output delayed by d. Refused
+    /// (an error naming `delay`): d outside [0, h] or off the grid h/N of the lifting factor `n`.
+    pub fn with_computational_delay(&self, d: f64, n: usize) -> Result<RelayParams> {
+        if !(d.is_finite() && (0.0..=self.h).contains(&d)) {
+            return Err(Error::param("delay", format!("the computational delay must be in [0, h] = [0, {}], got {d}", self.h)));
+        }
+        let steps = d * n as f64 / self.h;
+        if (steps - steps.round()).abs() > 1e-9 * steps.max(1.0) {
+            return Err(Error::param("delay", format!("must be a whole multiple of h/N = {}, got {d}", self.h / n as f64)));
+        }
+        if d == 0.0 {
+            return Ok(self.clone());
+        }
+        let delayed = |p: &LoopPath| LoopPath { r: p.r, l: p.l + d, phase_deg: Some(p.phase(self.f).to_degrees()) };
+        let mut out = self.clone();
+        out.set_paths(&self.paths().iter().map(delayed).collect::<Vec<_>>())?;
+        Ok(out)
+    }
+
     /// Whether the channel is the single main path with its phase from f L (the paper's form).
     pub fn is_single_path(&self) -> bool {
         self.extra_paths.is_empty() && self.phase_deg.is_none()

@@ -2,7 +2,9 @@
 //! point that is a sampling instant the output is u_d\[k\] computed from the y set at that point
 //! (direct feedthrough, declared in the ModelStructure); the sample is committed by
 //! fmi3UpdateDiscreteStates (Event Mode) or the next fmi3DoStep. Inside a longer step the input
-//! is held, so samples inside it see the same y.
+//! is held, so samples inside it see the same y. With `delay` d > 0 the sample of t0 + n h is
+//! output from t0 + n h + d on (designed for: `RelayParams::with_computational_delay`), so `ud`
+//! never depends on the y set at the same communication point.
 
 use super::specs::canceller as md;
 use super::state::{load_ctrl, save_ctrl};
@@ -39,6 +41,10 @@ pub struct CancellerModel {
     t0: f64,
     k_next: u64,
     ud: [f64; 2],
+    /// the computational delay d in [0, h]
+    delay: f64,
+    /// the last sample and when it reaches the output (d > 0; at most one: d <= h)
+    pending: Option<(f64, [f64; 2])>,
 }
 
 impl CancellerModel {
@@ -48,18 +54,35 @@ impl CancellerModel {
     fn due(&self, t: f64) -> bool {
         self.k.is_some() && self.next_sample() <= t + event_tolerance(self.h, t)
     }
-    /// Takes every sample due at t and, with `t_end`, every one before it (y held).
+    fn release_due(&self, t: f64) -> Option<[f64; 2]> {
+        self.pending.filter(|(tr, _)| *tr <= t + event_tolerance(self.h, t)).map(|p| p.1)
+    }
+    /// Takes every sample due at t and, with `t_end`, every one before it (y held), in time
+    /// order with the delayed outputs (a release at a sampling instant comes first).
     fn take_samples(&mut self, y: [f64; 2], t: f64, t_end: Option<f64>) -> ModelResult<()> {
-        let before_end = |m: &Self| t_end.is_some_and(|te| m.next_sample() < te - event_tolerance(m.h, te));
-        while self.k.is_some() && (self.due(t) || before_end(self)) {
-            let Some((_, k)) = self.k.as_mut() else { break };
-            self.ud = k.sample(y);
+        let before_end = |m: &Self, te_of: f64| t_end.is_some_and(|te| te_of < te - event_tolerance(m.h, te));
+        loop {
+            if let Some((tr, u)) = self.pending {
+                if tr <= self.next_sample() + event_tolerance(self.h, tr) && (self.release_due(t).is_some() || before_end(self, tr)) {
+                    (self.ud, self.pending) = (u, None);
+                    continue;
+                }
+            }
+            if !(self.k.is_some() && (self.due(t) || before_end(self, self.next_sample()))) {
+                return Ok(());
+            }
+            let Some((_, k)) = self.k.as_mut() else { return Ok(()) };
+            let sample = k.sample(y);
             if !k.bounded(OVERFLOW_LIMIT) {
                 return Err(format!("the canceller state diverged at t = {}", self.next_sample()));
             }
+            if self.delay > 0.0 {
+                self.pending = Some((self.next_sample() + self.delay, sample));
+            } else {
+                self.ud = sample;
+            }
             self.k_next += 1;
         }
-        Ok(())
     }
 }
 
@@ -69,17 +92,20 @@ pub fn create() -> Box<dyn Model> {
 
 impl Model for CancellerModel {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
-        let lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let mut lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let delay = s.get(md::DELAY);
+        lp.p = lp.p.with_computational_delay(delay, lp.n).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
         let k = runtime(&syn.canceller).map_err(|e| e.to_string())?.ok_or("the canceller FMU needs a canceller")?;
         s.set(md::GAMMA, syn.gamma);
         s.set(md::CANCELLER_ORDER, k.order() as f64);
-        *self = CancellerModel { k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
+        *self = CancellerModel { k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2], delay, pending: None };
         Ok(())
     }
 
     fn compute(&mut self, s: &mut Store, t: f64) {
         let ud = match &self.k {
+            Some(_) if self.delay > 0.0 => self.release_due(t).unwrap_or(self.ud),
             Some((_, k)) if self.due(t) => k.output(s.get2(md::Y_I, md::Y_Q)),
             _ => self.ud,
         };
@@ -98,10 +124,10 @@ impl Model for CancellerModel {
         Ok(self.next_time_event())
     }
     fn next_time_event(&self) -> Option<f64> {
-        self.k.as_ref().map(|_| self.next_sample())
+        self.k.as_ref().map(|_| self.pending.map_or(self.next_sample(), |(tr, _)| tr.min(self.next_sample())))
     }
     fn time_event_due(&self, t: f64) -> bool {
-        self.due(t)
+        self.due(t) || self.release_due(t).is_some()
     }
 
     /// u_d = u0 + D_K y at a sampling instant, held (no dependence on y) between them.
@@ -112,7 +138,7 @@ impl Model for CancellerModel {
             dy[k] += sd;
         }
         let d = match &self.k {
-            Some((_, k)) if self.due(t) => k.feedthrough(),
+            Some((_, k)) if self.due(t) && self.delay == 0.0 => k.feedthrough(),
             _ => [[0.0; 2]; 2],
         };
         for (o, u) in out.iter_mut().zip(unknowns) {
@@ -135,10 +161,19 @@ impl Model for CancellerModel {
         w.u64(self.k_next);
         w.f64(self.ud[0]);
         w.f64(self.ud[1]);
+        w.f64(self.delay);
+        w.bool(self.pending.is_some());
+        let (tr, u) = self.pending.unwrap_or_default();
+        for x in [tr, u[0], u[1]] {
+            w.f64(x);
+        }
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
         let k = if r.bool()? { Some(load_ctrl(r)?) } else { None };
-        *self = CancellerModel { k, h: r.f64()?, t0: r.f64()?, k_next: r.u64()?, ud: [r.f64()?, r.f64()?] };
+        let (h, t0, k_next, ud, delay) = (r.f64()?, r.f64()?, r.u64()?, [r.f64()?, r.f64()?], r.f64()?);
+        let has_pending = r.bool()?;
+        let (tr, u) = (r.f64()?, [r.f64()?, r.f64()?]);
+        *self = CancellerModel { k, h, t0, k_next, ud, delay, pending: has_pending.then_some((tr, u)) };
         Ok(())
     }
     fn box_clone(&self) -> Box<dyn Model> {

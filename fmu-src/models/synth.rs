@@ -231,6 +231,8 @@ fn cache_key(lp: &LoopParams) -> Vec<u64> {
     let mut k: Vec<u64> = [p.h, p.f, p.r, p.l, p.a1, p.a2, lp.eps, robust].iter().map(|x| x.to_bits()).collect();
     k.push(lp.n as u64);
     k.push(lp.pulse as u64);
+    // the paths' phases: a computational delay moves L but keeps the physical phase
+    k.extend(p.paths().iter().map(|q| q.phase(p.f).to_bits()));
     for m in [&p.post.a, &p.post.b, &p.post.c, &p.post.d, &p.anti_alias.a, &p.anti_alias.b, &p.anti_alias.c, &p.anti_alias.d] {
         k.push(m.nrows() as u64);
         for j in 0..m.ncols() {

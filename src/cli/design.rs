@@ -47,6 +47,11 @@ pub struct DesignOpts {
     /// to D, in [0, 1) (0: the nominal design); the JSON adds what it achieved (`robust`)
     #[arg(long, value_name = "D", default_value_t = 0.0)]
     pub robust: f64,
+    /// computational delay in time, in [0, h], a whole multiple of h/N: the canceller's sample
+    /// of n h is held from n h + delay on (e.g. a co-simulation master's communication step);
+    /// the internal model is designed for it, the relay output is the undelayed one delayed
+    #[arg(long, value_name = "T", default_value_t = 0.0)]
+    pub delay: f64,
 }
 
 impl DesignOpts {
@@ -59,6 +64,7 @@ impl DesignOpts {
             fine_n: self.fine_n,
             method: self.method,
             robust: self.robust,
+            delay: self.delay,
             ..DesignOptions::default()
         }
     }
