@@ -60,6 +60,12 @@ pub struct FmuArgs {
     /// target/fmu-release/libsdrelay_fmi2.so]
     #[arg(long, value_name = "PATH", requires = "lib")]
     pub lib2: Option<PathBuf>,
+    /// prebuilt binaries, one directory per platform named by its FMI 3.0 platform tuple
+    /// (x86_64-linux, aarch64-linux, x86_64-windows, x86_64-darwin, aarch64-darwin), each
+    /// holding both libraries under cargo's names (libsdrelay_fmi3.so, sdrelay_fmi3.dll,
+    /// libsdrelay_fmi3.dylib and the fmi2 ones): packed into multi-platform FMUs
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with_all = ["lib", "lib2"])]
+    pub binaries: Vec<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -83,7 +89,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Paper(a) => paper::run(&a),
         Command::Convergence(a) => convergence::run(&a),
         Command::Plant(a) => plant::run(&a),
-        Command::Fmu(a) => crate::fmu::package::main(a.out, a.lib, a.lib2).map_err(crate::Error::Io),
+        Command::Fmu(a) => crate::fmu::package::main(a.out, a.lib, a.lib2, &a.binaries).map_err(crate::Error::Io),
         Command::Completions(a) => {
             let mut text = Vec::new();
             clap_complete::generate(a.shell, &mut Cli::command(), "sdrelay", &mut text);

@@ -4,14 +4,16 @@ SSP runner (fmpy.ssp.simulate_ssp), against RelayStation (FMI 3.0 Co-Simulation,
 
 FMPy's runner is a Jacobi master with a further lag on the system inputs: at each communication
 point it steps every component with the connector values it holds, then copies every
-connection (system input -> component input too). So RelayPlant sees v one step late, and the
-sample u_d[n] that Canceller computes at t = n h uses the y it was given at the previous
-communication point, (n h - dt); RelayPlant then gets that u_d one further step late. The
-direct feedthrough y -> u_d at a sampling instant is what a Jacobi master delays: the loop the
-system closes is not the loop the canceller was designed for, and the error does not vanish
-with dt -> 0 as a consistent discretisation would; it is measured here, per step size."""
+connection (system input -> component input too). So RelayPlant sees v one step late, and with
+the Canceller's `delay` d = 0 the sample u_d[n] that Canceller outputs at t = n h is computed from
+the y it was given at the previous communication point, (n h - dt); RelayPlant gets it one
+further step late. That direct feedthrough y -> u_d at a sampling instant is what a Jacobi
+master delays. With d > 0 a multiple of the step (the parameter set's d = h is one for every
+step dividing h) ud never depends on the y set at the same communication point: the
+composition is then exactly the loop the delayed canceller is designed for."""
 
 import os
+import zipfile
 
 import numpy as np
 import pytest
@@ -23,64 +25,95 @@ from fmu_helpers import fmu_dir, fmu_path, ofdm_signal
 
 SSP = os.path.join(fmu_dir(), "RelayStationSystem.ssp")
 STOP = 40.0
+H = 1.0  # the paper's sampling period (the parameter set's Canceller.h)
+_T, _V = ofdm_signal(n_blocks=1, dt=0.25)  # the OFDM symbols switch on the sampling grid (2 h)
 
 
-def _signal():
-    t, v = ofdm_signal(n_blocks=1, dt=0.25)
-    return lambda name: (lambda time: float(np.interp(np.floor(time / 0.25 + 1e-9) * 0.25, t, v[:, 0 if name.endswith("I") else 1])))
+def v_at(t):
+    return _V[min(int(np.floor(t / 0.25 + 1e-9)), len(_V) - 1)]
 
 
-def test_ssp_structure_and_parameter_set():
+def test_ssp_structure_and_parameter_sets():
     ssd = read_ssd(SSP)
     assert [c.name for c in ssd.system.connectors] == ["v_I", "v_Q", "u_I", "u_Q", "z_I", "z_Q"]
     assert sorted(e.name for e in ssd.system.elements) == ["Canceller", "RelayPlant"]
     ps = read_ssv(SSP, resource="resources/RelayStationSystem.ssv")
     values = {p.name: float(p.value) for p in ps.parameters}
-    # the paper's parameters (the modelDescription start values)
+    # the paper's parameters (the modelDescription start values) and the Canceller's
+    # computational delay of one sampling period (exact under Jacobi masters)
     assert values["Canceller.a2"] == values["RelayPlant.a2"] == 2000.0
     assert values["Canceller.h"] == 1.0 and values["Canceller.N"] == 16
+    assert values["Canceller.delay"] == H
+    # the same values per component, bound to it (libcosim resolves only those)
+    for name in ["Canceller", "RelayPlant"]:
+        own = {p.name: float(p.value) for p in read_ssv(SSP, resource=f"resources/{name}.ssv").parameters}
+        assert own == {k[len(name) + 1 :]: x for k, x in values.items() if k.startswith(name + ".")}
+    text = zipfile.ZipFile(SSP).read("SystemStructure.ssd").decode()
+    for name in ["Canceller", "RelayPlant"]:
+        assert f'<ssd:ParameterBinding source="resources/{name}.ssv"/>' in text
 
 
-def _run_ssp(dt):
+def run_ssp(dt, delay):
     ps = read_ssv(SSP, resource="resources/RelayStationSystem.ssv")
-    sig = _signal()
-    return simulate_ssp(SSP, stop_time=STOP, step_size=dt, parameter_set=ps, input={"v_I": sig("v_I"), "v_Q": sig("v_Q")})
+    for p in ps.parameters:
+        if p.name == "Canceller.delay":
+            p.value = repr(delay)
+    r = simulate_ssp(SSP, stop_time=STOP, step_size=dt, parameter_set=ps, input={"v_I": lambda t: v_at(t)[0], "v_Q": lambda t: v_at(t)[1]})
+    # row k (time k dt): the values after the step to (k + 1) dt
+    return np.stack([r["u_I"], r["u_Q"]], axis=1)
 
 
-def _run_relay_station(dt):
-    sig = _signal()
+def relay_station(dt):
+    """u of the FMI 3.0 RelayStation in FMPy Co-Simulation at t = k dt (k = 0 .. STOP / dt)."""
     t = np.arange(0.0, STOP + dt / 2, dt)
     inp = np.zeros(len(t), dtype=[("time", float), ("v_I", float), ("v_Q", float)])
-    inp["time"], inp["v_I"], inp["v_Q"] = t, [sig("v_I")(x) for x in t], [sig("v_Q")(x) for x in t]
-    return simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=inp, stop_time=STOP, output_interval=dt, output=["u_I", "u_Q"])
+    vv = np.array([v_at(x) for x in t])
+    inp["time"], inp["v_I"], inp["v_Q"] = t, vv[:, 0], vv[:, 1]
+    r = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=inp, stop_time=STOP, output_interval=dt, output=["u_I", "u_Q"])
+    return np.stack([r["u_I"], r["u_Q"]], axis=1)
 
 
-H = 1.0  # the paper's sampling period (the parameter set's Canceller.h)
+def delayed_error(u, ref, lag, dt):
+    """max |u(t) - u_ref(t - lag)| (u row k at (k + 1) dt, ref row k at k dt)."""
+    s = int(round(lag / dt))
+    m = min(len(u), len(ref) - 1)
+    return np.max(np.abs(u[s:m] - ref[1 : m + 1 - s]))
 
 
-@pytest.mark.parametrize("dt", [0.25, 0.125, 0.0625])
-def test_ssp_in_fmpy_is_relay_station_delayed_by_one_sampling_period(dt):
-    # measured: for steps that divide h (and L = h) and an input that switches on the sampling
-    # grid (the OFDM symbols, 2 h long), the Jacobi composition gives RelayStation's u exactly,
-    # delayed by one sampling period h: FMPy's SSP row k (time k dt, the values after the step
-    # to (k + 1) dt) equals RelayStation's u at (k + 1) dt - h. Compared at the same time the
-    # error is the size of the signal's jumps (1.84 against a peak of 1.05) for every dt: it does
-    # not shrink with the step, the delay is the master's, not a discretisation error.
-    res = _run_ssp(dt)
-    ref = _run_relay_station(dt)
-    shift = int(round(H / dt)) - 1
-    u, r = res["u_I"][shift:], ref["u_I"]
-    m = min(len(u), len(r))
-    peak = np.max(np.abs(r))
-    assert np.max(np.abs(u[:m] - r[:m])) <= 1e-12 * peak
-    uq = res["u_Q"][shift:][:m]
-    assert np.max(np.abs(uq - ref["u_Q"][:m])) <= 1e-12 * peak
-    same_time = np.max(np.abs(res["u_I"][: m - 1] - r[1:m]))
-    assert same_time > 0.5 * peak
+# (dt, delay d) -> the lag of the SSP's u behind RelayStation's (None: divergent) and the bound
+# asserted relative to the peak (1.119). Measured max |u - u_RS(t - lag)|: d = 0: dt = h and h/2
+# diverge (|u| ~ 1e42-1e44 at 40 h), h/4, h/8, h/16: 0 (lag h); d = dt: 1.1e-11 at dt = h (lag
+# 3 h), 5.7e-14 below (lag h + dt); d = h (the parameter set's): lag 2 h for every dt <= h/2,
+# 5.1e-12, 2.2e-12, 7.1e-13, 5.7e-14 at h/2 .. h/16 (rounding of the alpha-sized cancellation in
+# the delayed canceller's internal model, a different realisation from RelayStation's).
+CASES = [
+    (1.0, 0.0, None, None),
+    (0.5, 0.0, None, None),
+    (0.25, 0.0, 1.0, 1e-13),
+    (0.125, 0.0, 1.0, 1e-13),
+    (0.0625, 0.0, 1.0, 1e-13),
+    (1.0, 1.0, 3.0, 5e-11),
+    (0.5, 0.5, 1.5, 3e-13),
+    (0.25, 0.25, 1.25, 3e-13),
+    (0.0625, 0.0625, 1.0625, 3e-13),
+    (0.5, 1.0, 2.0, 3e-11),
+    (0.25, 1.0, 2.0, 1e-11),
+    (0.125, 1.0, 2.0, 5e-12),
+    (0.0625, 1.0, 2.0, 5e-13),
+]
 
 
-def test_ssp_in_fmpy_diverges_at_half_the_sampling_period():
-    # dt = h / 2: the one-step-late y -> u_d feedthrough is a half-period delay in the loop the
-    # canceller was designed without; the loop-back gain alpha = 300 makes it unstable
-    res = _run_ssp(H / 2)
-    assert np.max(np.abs(res["u_I"])) > 1e6
+@pytest.mark.parametrize("dt,delay,lag,tol", CASES)
+def test_ssp_in_fmpy_per_step_and_delay(dt, delay, lag, tol):
+    u = run_ssp(dt, delay)
+    if lag is None:
+        # the one-step-late y -> u_d feedthrough at the sampling instants feeds a loop of its
+        # own through K's direct term (0.749 x alpha = 300): unstable
+        assert np.max(np.abs(u)) > 1e6
+        return
+    ref = relay_station(dt)
+    peak = np.max(np.abs(ref))
+    assert delayed_error(u, ref, lag, dt) <= tol * peak
+    # compared at the same time the error is the size of the signal's jumps (1.84): the lag is
+    # the master's and the computational delay's, not a discretisation error
+    assert delayed_error(u, ref, 0.0, dt) > 0.5 * peak
