@@ -193,3 +193,50 @@ def record_cs(f, unp, v, dt, names, t0=0.0, k0=0):
         for name in names:
             out[name][k] = f.getFloat64([unp.vr[name + "_I"], unp.vr[name + "_Q"]])
     return out
+
+
+# The composition tests (test_ssp.py, test_libcosim.py): an OFDM input switching on the sampling
+# grid (symbols of 2 h, h = 1), RelayStation's exact response to it, and the composed system's u
+# compared with it delayed.
+_GRID_T, _GRID_V = ofdm_signal(n_blocks=1, dt=0.25)
+
+
+def grid_input(t):
+    """v at time t (I, Q), held between the 0.25 grid points."""
+    return _GRID_V[min(int(np.floor(t / 0.25 + 1e-9)), len(_GRID_V) - 1)]
+
+
+def relay_station_cs(dt, stop):
+    """u of the FMI 3.0 RelayStation in FMPy Co-Simulation at t = k dt (k = 0 .. stop / dt)."""
+    from fmpy import simulate_fmu
+
+    t = np.arange(0.0, stop + dt / 2, dt)
+    inp = np.zeros(len(t), dtype=[("time", float), ("v_I", float), ("v_Q", float)])
+    vv = np.array([grid_input(x) for x in t])
+    inp["time"], inp["v_I"], inp["v_Q"] = t, vv[:, 0], vv[:, 1]
+    r = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=inp, stop_time=stop, output_interval=dt, output=["u_I", "u_Q"])
+    return np.stack([r["u_I"], r["u_Q"]], axis=1)
+
+
+def delayed_error(u, ref, lag, dt):
+    """max |u(t) - u_ref(t - lag)| (u row k at (k + 1) dt, as a master records it after the
+    step; ref row k at k dt)."""
+    s = int(round(lag / dt))
+    m = min(len(u), len(ref) - 1)
+    return np.max(np.abs(u[s:m] - ref[1 : m + 1 - s]))
+
+
+def check_composition(u, dt, lag, tol, stop):
+    """u of a composed Canceller + RelayPlant: RelayStation's delayed by `lag` to `tol` relative
+    to the peak, or (lag None) divergent."""
+    if lag is None:
+        # the one-step-late y -> u_d feedthrough at the sampling instants feeds a loop of its
+        # own through K's direct term (0.749 x alpha = 300): unstable
+        assert np.max(np.abs(u)) > 1e6
+        return
+    ref = relay_station_cs(dt, stop)
+    peak = np.max(np.abs(ref))
+    assert delayed_error(u, ref, lag, dt) <= tol * peak
+    # compared at the same time the error is the size of the signal's jumps (1.84): the lag is
+    # the master's and the computational delay's, not a discretisation error
+    assert delayed_error(u, ref, 0.0, dt) > 0.5 * peak

@@ -17,20 +17,14 @@ import zipfile
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
-from fmu_helpers import fmu_dir, fmu_path, ofdm_signal
+from fmu_helpers import check_composition, fmu_dir, grid_input
 
 SSP = os.path.join(fmu_dir(), "RelayStationSystem.ssp")
 STOP = 40.0
 H = 1.0  # the paper's sampling period (the parameter set's Canceller.h)
-_T, _V = ofdm_signal(n_blocks=1, dt=0.25)  # the OFDM symbols switch on the sampling grid (2 h)
-
-
-def v_at(t):
-    return _V[min(int(np.floor(t / 0.25 + 1e-9)), len(_V) - 1)]
 
 
 def test_ssp_structure_and_parameter_sets():
@@ -58,26 +52,9 @@ def run_ssp(dt, delay):
     for p in ps.parameters:
         if p.name == "Canceller.delay":
             p.value = repr(delay)
-    r = simulate_ssp(SSP, stop_time=STOP, step_size=dt, parameter_set=ps, input={"v_I": lambda t: v_at(t)[0], "v_Q": lambda t: v_at(t)[1]})
+    r = simulate_ssp(SSP, stop_time=STOP, step_size=dt, parameter_set=ps, input={"v_I": lambda t: grid_input(t)[0], "v_Q": lambda t: grid_input(t)[1]})
     # row k (time k dt): the values after the step to (k + 1) dt
     return np.stack([r["u_I"], r["u_Q"]], axis=1)
-
-
-def relay_station(dt):
-    """u of the FMI 3.0 RelayStation in FMPy Co-Simulation at t = k dt (k = 0 .. STOP / dt)."""
-    t = np.arange(0.0, STOP + dt / 2, dt)
-    inp = np.zeros(len(t), dtype=[("time", float), ("v_I", float), ("v_Q", float)])
-    vv = np.array([v_at(x) for x in t])
-    inp["time"], inp["v_I"], inp["v_Q"] = t, vv[:, 0], vv[:, 1]
-    r = simulate_fmu(fmu_path("RelayStation"), fmi_type="CoSimulation", input=inp, stop_time=STOP, output_interval=dt, output=["u_I", "u_Q"])
-    return np.stack([r["u_I"], r["u_Q"]], axis=1)
-
-
-def delayed_error(u, ref, lag, dt):
-    """max |u(t) - u_ref(t - lag)| (u row k at (k + 1) dt, ref row k at k dt)."""
-    s = int(round(lag / dt))
-    m = min(len(u), len(ref) - 1)
-    return np.max(np.abs(u[s:m] - ref[1 : m + 1 - s]))
 
 
 # (dt, delay d) -> the lag of the SSP's u behind RelayStation's (None: divergent) and the bound
@@ -105,15 +82,4 @@ CASES = [
 
 @pytest.mark.parametrize("dt,delay,lag,tol", CASES)
 def test_ssp_in_fmpy_per_step_and_delay(dt, delay, lag, tol):
-    u = run_ssp(dt, delay)
-    if lag is None:
-        # the one-step-late y -> u_d feedthrough at the sampling instants feeds a loop of its
-        # own through K's direct term (0.749 x alpha = 300): unstable
-        assert np.max(np.abs(u)) > 1e6
-        return
-    ref = relay_station(dt)
-    peak = np.max(np.abs(ref))
-    assert delayed_error(u, ref, lag, dt) <= tol * peak
-    # compared at the same time the error is the size of the signal's jumps (1.84): the lag is
-    # the master's and the computational delay's, not a discretisation error
-    assert delayed_error(u, ref, 0.0, dt) > 0.5 * peak
+    check_composition(run_ssp(dt, delay), dt, lag, tol, STOP)
