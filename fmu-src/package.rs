@@ -333,7 +333,7 @@ const SSP_PARAMETERS: [(&str, &str, f64); 1] = [("Canceller", "delay", 1.0)];
 /// connectors v (input) and u, z (outputs), and the paper's parameters (the modelDescription
 /// start values, and `SSP_PARAMETERS`) as the parameter set resources/RelayStationSystem.ssv
 /// (names `<Component>.<variable>`), bound to the system, and the same values per component in
-/// resources/<Component>.ssv, bound to the component.
+/// `resources/<Component>.ssv`, bound to the component.
 pub fn ssp(canceller: &[u8], plant: &[u8]) -> Result<Vec<u8>, String> {
     use super::fmi3::spec::Causality;
     use super::models::specs::{canceller as ca, relay_plant as rp};
