@@ -20,7 +20,9 @@ import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
-from fmu_helpers import check_composition, fmu_dir, grid_input
+from fmpy.fmi1 import FMICallException
+
+from fmu_helpers import LogSink, Unpacked, check_composition, fmu_dir, grid_input, set_params
 
 SSP = os.path.join(fmu_dir(), "RelayStationSystem.ssp")
 STOP = 40.0
@@ -83,3 +85,19 @@ CASES = [
 @pytest.mark.parametrize("dt,delay,lag,tol", CASES)
 def test_ssp_in_fmpy_per_step_and_delay(dt, delay, lag, tol):
     check_composition(run_ssp(dt, delay), dt, lag, tol, STOP)
+
+
+@pytest.mark.parametrize("delay,needle", [(1.5, "[0, h]"), (-0.25, "[0, h]"), (float("nan"), "[0, h]"), (0.3, "multiple of h/N = 0.0625")])
+def test_canceller_refuses_a_bad_delay_by_name(delay, needle):
+    unp = Unpacked("Canceller")
+    log = LogSink()
+    f = unp.slave("bad")
+    f.instantiate(logMessage=log)
+    try:
+        set_params(f, unp, {"delay": delay})
+        f.enterInitializationMode()
+        with pytest.raises(FMICallException):
+            f.exitInitializationMode()
+        assert "`delay`" in log.text() and needle in log.text(), log.text()
+    finally:
+        f.freeInstance()
