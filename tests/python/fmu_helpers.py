@@ -240,3 +240,25 @@ def check_composition(u, dt, lag, tol, stop):
     # compared at the same time the error is the size of the signal's jumps (1.84): the lag is
     # the master's and the computational delay's, not a discretisation error
     assert delayed_error(u, ref, 0.0, dt) > 0.5 * peak
+
+
+# Bound on max |u - u_RS(t - lag)| relative to the peak with the Canceller's delay d = h, per
+# step: measured 1.1e-11, 5.1e-12, 2.2e-12, 7.1e-13, 5.7e-14 at h .. h/16 (the delayed canceller's
+# internal model for the loop-back at 2 h is another realisation than RelayStation's: rounding of
+# the alpha-sized cancellation). d = 0 and d = dt < h: measured 0 and 5.7e-14.
+DELAY_H_TOL = {1.0: 5e-11, 0.5: 3e-11, 0.25: 1e-11, 0.125: 5e-12, 0.0625: 5e-13}
+
+
+def jacobi_expectation(dt, delay, v_steps_late, h=1.0):
+    """(lag, tol) of Canceller + RelayPlant's u behind RelayStation's under a Jacobi master that
+    hands RelayPlant v `v_steps_late` steps late (FMPy's SSP runner: 1, libcosim with v set by a
+    manipulator: 0), for an input switching on the grid h; (None, None) where it diverges.
+    The sample at n h sees v from (v_steps_late + 1) steps before, h late for such an input while
+    that stays within one period. With d = 0 the master passes on the provisional u_d[n], computed
+    from the y one step earlier still, which is the committed one only while both lie in the same
+    hold interval, (v_steps_late + 2) dt <= h; with d > 0 (a multiple of dt) ud never depends on
+    the y of the same point and the output is the designed one, d later."""
+    late = h * np.ceil((v_steps_late + 1) * dt / h - 1e-9)
+    if delay == 0.0:
+        return (late, 1e-13) if (v_steps_late + 2) * dt <= h * (1 + 1e-9) else (None, None)
+    return late + delay, (3e-13 if delay < h else DELAY_H_TOL[dt])

@@ -34,7 +34,7 @@ from libcosimpy.CosimSlave import CosimLocalSlave
 from libcosimpy._internal import get_last_error_message
 
 import sdrelay
-from fmu_helpers import check_composition, delayed_error, fmu_dir, grid_input, relay_station_cs
+from fmu_helpers import check_composition, delayed_error, fmu_dir, grid_input, jacobi_expectation, relay_station_cs
 
 NS = 10**9  # libcosim's time unit
 H = 1.0
@@ -103,28 +103,14 @@ def test_relay_station_fmi2_alone_equals_fmi3_and_the_exact_engine(dt):
     assert np.max(np.abs(u - s.u[1:])) <= 3e-11 * np.max(np.abs(s.u))
 
 
-# (dt, delay) -> the lag of the composition's u behind RelayStation's, or None: divergent.
-# Measured (max |u - u_RS(t - lag)|, peak 1.119): d = 0: dt = h diverges (|u| ~ 1e44 at 40 h),
-# h/2, h/4, h/8: 0; d = dt: 1.1e-11 at h, 5.7e-14 below; d = h: 5.1e-12, 2.2e-12, 7.1e-13 at
-# h/2, h/4, h/8 (the delayed canceller's internal model for the loop-back at 2 h, a different
-# realisation from RelayStation's: rounding of the alpha-sized cancellation).
-CASES = [
-    (1.0, 0.0, None, None),
-    (0.5, 0.0, 1.0, 1e-13),
-    (0.25, 0.0, 1.0, 1e-13),
-    (0.125, 0.0, 1.0, 1e-13),
-    (1.0, 1.0, 2.0, 5e-11),
-    (0.5, 0.5, 1.5, 3e-13),
-    (0.25, 0.25, 1.25, 3e-13),
-    (0.125, 0.125, 1.125, 3e-13),
-    (0.5, 1.0, 2.0, 3e-11),
-    (0.25, 1.0, 2.0, 1e-11),
-    (0.125, 1.0, 2.0, 5e-12),
-]
+# (dt, d): the lag of the composition's u behind RelayStation's and the bound, or divergence, as
+# `jacobi_expectation` derives them (the README's table has the measured errors)
+STEPS = [1.0, 0.5, 0.25, 0.125]
 
 
-@pytest.mark.parametrize("dt,delay,lag,tol", CASES)
-def test_two_fmu_system_in_libcosim(dt, delay, lag, tol):
+@pytest.mark.parametrize("dt,delay", [(dt, d) for dt in STEPS for d in sorted({0.0, dt, H})])
+def test_two_fmu_system_in_libcosim(dt, delay):
+    lag, tol = jacobi_expectation(dt, delay, v_steps_late=0)
     check_composition(two_fmu_system(dt, delay), dt, lag, tol, STOP)
 
 

@@ -22,7 +22,7 @@ from fmpy.ssp.ssd import read_ssd, read_ssv
 
 from fmpy.fmi1 import FMICallException
 
-from fmu_helpers import LogSink, Unpacked, check_composition, fmu_dir, grid_input, set_params
+from fmu_helpers import LogSink, Unpacked, check_composition, fmu_dir, grid_input, jacobi_expectation, set_params
 
 SSP = os.path.join(fmu_dir(), "RelayStationSystem.ssp")
 STOP = 40.0
@@ -59,31 +59,14 @@ def run_ssp(dt, delay):
     return np.stack([r["u_I"], r["u_Q"]], axis=1)
 
 
-# (dt, delay d) -> the lag of the SSP's u behind RelayStation's (None: divergent) and the bound
-# asserted relative to the peak (1.119). Measured max |u - u_RS(t - lag)|: d = 0: dt = h and h/2
-# diverge (|u| ~ 1e42-1e44 at 40 h), h/4, h/8, h/16: 0 (lag h); d = dt: 1.1e-11 at dt = h (lag
-# 3 h), 5.7e-14 below (lag h + dt); d = h (the parameter set's): lag 2 h for every dt <= h/2,
-# 5.1e-12, 2.2e-12, 7.1e-13, 5.7e-14 at h/2 .. h/16 (rounding of the alpha-sized cancellation in
-# the delayed canceller's internal model, a different realisation from RelayStation's).
-CASES = [
-    (1.0, 0.0, None, None),
-    (0.5, 0.0, None, None),
-    (0.25, 0.0, 1.0, 1e-13),
-    (0.125, 0.0, 1.0, 1e-13),
-    (0.0625, 0.0, 1.0, 1e-13),
-    (1.0, 1.0, 3.0, 5e-11),
-    (0.5, 0.5, 1.5, 3e-13),
-    (0.25, 0.25, 1.25, 3e-13),
-    (0.0625, 0.0625, 1.0625, 3e-13),
-    (0.5, 1.0, 2.0, 3e-11),
-    (0.25, 1.0, 2.0, 1e-11),
-    (0.125, 1.0, 2.0, 5e-12),
-    (0.0625, 1.0, 2.0, 5e-13),
-]
+# (dt, d): the lag of the composition's u behind RelayStation's and the bound, or divergence, as
+# `jacobi_expectation` derives them (the README's table has the measured errors)
+STEPS = [1.0, 0.5, 0.25, 0.125, 0.0625]
 
 
-@pytest.mark.parametrize("dt,delay,lag,tol", CASES)
-def test_ssp_in_fmpy_per_step_and_delay(dt, delay, lag, tol):
+@pytest.mark.parametrize("dt,delay", [(dt, d) for dt in STEPS for d in sorted({0.0, dt, H})])
+def test_ssp_in_fmpy_per_step_and_delay(dt, delay):
+    lag, tol = jacobi_expectation(dt, delay, v_steps_late=1)
     check_composition(run_ssp(dt, delay), dt, lag, tol, STOP)
 
 
