@@ -155,6 +155,22 @@ mod tests {
         assert!(s.spectral_radius < 1.0);
     }
 
+    /// A closed loop near the unit circle (a = 1, g = 1, h = 1e-6: x ~ 1e-3, spectral radius
+    /// 1/(1 + x) ~ 0.999) needs about 16 doubling steps, and the four Newton steps that follow
+    /// cannot repair a wrong doubling from afar: X and the spectral radius against the closed form.
+    #[test]
+    fn slow_closed_loop_matches_closed_form() {
+        let (a, g, h) = (1.0f64, 1.0f64, 1e-6f64);
+        let bq = 1.0 - a * a - g * h;
+        let x_exact = 2.0 * h / (bq + (bq * bq + 4.0 * g * h).sqrt()); // the root, without cancellation
+        let s = dare(&la::from_rows(&[vec![a]]), &la::from_rows(&[vec![g]]), &la::from_rows(&[vec![h]])).unwrap();
+        let err = (s.x[(0, 0)] - x_exact).abs() / x_exact;
+        eprintln!("slow closed loop: x relative error {err:.1e}, {} doubling steps", s.doubling_steps);
+        assert!(err < 2e-13, "{} vs {x_exact}", s.x[(0, 0)]);
+        let rho = a / (1.0 + g * x_exact);
+        assert!((s.spectral_radius - rho).abs() < 1e-14, "{} vs {rho}", s.spectral_radius);
+    }
+
     #[test]
     fn singular_a_is_fine() {
         let a = la::from_rows(&[vec![0.0, 1.0], vec![0.0, 0.0]]);
@@ -169,6 +185,107 @@ mod tests {
         // a = 1, g = 0: x = x + h has no solution for h != 0, and a is not stabilizable
         let r = dare(&la::from_rows(&[vec![1.0]]), &la::from_rows(&[vec![0.0]]), &la::from_rows(&[vec![1.0]]));
         assert!(r.is_err());
+    }
+
+    type Na = nalgebra::DMatrix<f64>;
+
+    fn na(m: &M) -> Na {
+        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
+    /// A 3-state, 2-input LQ problem with a cross term S, in the DARE's original form.
+    fn lq_problem() -> (Na, Na, Na, Na, Na) {
+        let a = Na::from_row_slice(3, 3, &[1.1, 0.4, 0.0, -0.2, 0.7, 0.5, 0.3, 0.0, 0.9]);
+        let b = Na::from_row_slice(3, 2, &[1.0, 0.0, 0.5, 1.0, 0.0, 0.3]);
+        let q = Na::from_row_slice(3, 3, &[2.0, 0.3, 0.0, 0.3, 1.0, 0.1, 0.0, 0.1, 0.5]);
+        let r = Na::from_row_slice(2, 2, &[1.5, 0.2, 0.2, 0.8]);
+        let s = Na::from_row_slice(3, 2, &[0.1, 0.0, 0.0, 0.2, 0.05, 0.0]);
+        (a, b, q, r, s)
+    }
+
+    /// The stabilizing solution by a second algorithm: Riccati value iteration on the original
+    /// form X = A'XA + Q - (A'XB + S)(R + B'XB)^{-1}(B'XA + S') from X = 0 (nalgebra's LU, not
+    /// this module's linear algebra), which converges to it for (A, B) stabilizable and Q - S R^{-1} S' > 0.
+    fn value_iteration(a: &Na, b: &Na, q: &Na, r: &Na, s: &Na) -> Na {
+        let mut x = Na::zeros(3, 3);
+        for _ in 0..5000 {
+            let k = (r + b.transpose() * &x * b).lu().solve(&(b.transpose() * &x * a + s.transpose())).unwrap();
+            let next = a.transpose() * &x * a + q - (a.transpose() * &x * b + s) * k;
+            let next = (&next + next.transpose()) * 0.5;
+            if (&next - &x).norm() <= 1e-15 * next.norm() {
+                return next;
+            }
+            x = next;
+        }
+        panic!("value iteration did not converge");
+    }
+
+    /// The DARE with a cross term, after the elimination the module documents (A <- A - B R^{-1} S',
+    /// G = B R^{-1} B', H = Q - S R^{-1} S'), against value iteration on the original form; the
+    /// closed loop against A - B K with the LQ gain K = (R + B'XB)^{-1}(B'XA + S'), and its
+    /// spectral radius against nalgebra's eigenvalues.
+    #[test]
+    fn dare_with_cross_term_matches_value_iteration() {
+        let (a, b, q, r, s) = lq_problem();
+        let rinv = r.clone().try_inverse().unwrap();
+        let to_m = |n: &Na| M::from_fn(n.nrows(), n.ncols(), |i, j| n[(i, j)]);
+        let sol =
+            dare(&to_m(&(&a - &b * &rinv * s.transpose())), &to_m(&(&b * &rinv * b.transpose())), &to_m(&(&q - &s * &rinv * s.transpose()))).unwrap();
+        let x_ref = value_iteration(&a, &b, &q, &r, &s);
+        let err = (na(&sol.x) - &x_ref).norm() / x_ref.norm();
+        eprintln!("DARE with cross term: X relative error {err:.1e}");
+        assert!(err < 5e-15, "X: relative error {err:e}");
+        let k = (&r + b.transpose() * &x_ref * &b).lu().solve(&(b.transpose() * &x_ref * &a + s.transpose())).unwrap();
+        let cl_ref = &a - &b * k;
+        let err = (na(&sol.closed_loop) - &cl_ref).norm() / cl_ref.norm();
+        eprintln!("DARE with cross term: closed-loop relative error {err:.1e}");
+        assert!(err < 5e-15, "closed loop: relative error {err:e}");
+        let rho = cl_ref.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max);
+        assert!((sol.spectral_radius - rho).abs() < 1e-13, "{} vs {rho}", sol.spectral_radius);
+        assert!((0.0..1e-13).contains(&sol.residual), "residual {:e}", sol.residual);
+        assert!(sol.doubling_steps >= 1 && sol.doubling_steps < MAX_DOUBLING);
+    }
+
+    /// The documented relative residual ||f|| / (1 + ||X|| + ||H||) (Frobenius norms).
+    #[test]
+    fn relative_residual_is_the_documented_one() {
+        let f = la::from_rows(&[vec![3.0, 0.0], vec![0.0, 4.0]]);
+        let x = la::from_rows(&[vec![6.0, 0.0], vec![0.0, 8.0]]);
+        let h = la::from_rows(&[vec![0.0, 2.0], vec![0.0, 0.0]]);
+        assert_eq!(rel(&f, &x, &h), 5.0 / 13.0);
+    }
+
+    #[test]
+    fn bad_data_is_refused() {
+        let (e2, e3) = (la::eye(2), la::eye(3));
+        for (a, g, h) in [(&e3, &e2, &e2), (&e2, &e3, &e2), (&e2, &e2, &e3), (&la::zeros(2, 3), &e2, &e2)] {
+            assert!(matches!(dare(a, g, h), Err(Error::Numerical(m)) if m.contains("dimension")));
+        }
+        let mut bad = la::eye(2);
+        for v in [f64::NAN, f64::INFINITY] {
+            bad[(1, 0)] = v;
+            for (a, g, h) in [(&bad, &e2, &e2), (&e2, &bad, &e2), (&e2, &e2, &bad)] {
+                assert!(matches!(dare(a, g, h), Err(Error::Numerical(m)) if m.contains("non-finite")));
+            }
+        }
+    }
+
+    /// The Stein equation E = T'ET + F against its Kronecker form (I - T' (x) T') vec E = vec F,
+    /// solved by nalgebra's LU; a T with spectral radius 1 is refused.
+    #[test]
+    fn stein_matches_kronecker_solve() {
+        let t = la::from_rows(&[vec![0.9, 0.5, 0.0], vec![-0.4, 0.3, 0.2], vec![0.0, 0.1, -0.6]]);
+        let f = la::from_rows(&[vec![1.0, 0.2, 0.0], vec![0.2, 2.0, -0.3], vec![0.0, -0.3, 0.5]]);
+        let tt = na(&t).transpose();
+        let lhs = Na::identity(9, 9) - tt.kronecker(&tt);
+        // column-major vec: vec(T' E T) = (T' (x) T') vec E
+        let vec_e = lhs.lu().solve(&Na::from_column_slice(9, 1, na(&f).as_slice())).unwrap();
+        let e_ref = Na::from_column_slice(3, 3, vec_e.as_slice());
+        let e = stein(&t, &f).unwrap();
+        let err = (na(&e) - &e_ref).norm() / e_ref.norm();
+        eprintln!("Stein vs Kronecker: relative error {err:.1e}");
+        assert!(err < 2e-15, "relative error {err:e}");
+        assert!(stein(&la::from_rows(&[vec![1.0]]), &la::eye(1)).is_err());
     }
 
     #[test]

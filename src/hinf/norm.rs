@@ -288,6 +288,48 @@ mod tests {
         assert!(!ev.below(n.upper * 0.999).unwrap());
     }
 
+    /// The grid peak and the reported value of a first-order system, against the closed form:
+    /// |G(e^{i theta})| = 1/|e^{i theta} - a| peaks at theta = 0 (a > 0) or pi (a < 0).
+    #[test]
+    fn grid_peak_and_value_match_closed_form() {
+        for (a, theta) in [(0.6, 0.0), (-0.5, std::f64::consts::PI)] {
+            let ev = NormEvaluator::new(&first_order(a, 1.0, 1.0, 0.0)).unwrap();
+            let exact = 1.0 / (1.0 - f64::abs(a));
+            let (g, at) = ev.grid_peak(9).unwrap();
+            assert!((g - exact).abs() < 1e-14 * exact && at == theta, "a={a}: grid {g} at {at}");
+            let n = ev.norm().unwrap();
+            eprintln!("a={a}: norm relative error {:.1e}", (n.value() - exact).abs() / exact);
+            assert_eq!(n.value(), n.upper);
+            assert!((n.value() - exact).abs() < 3.0 * NORM_TOL * exact, "a={a}: {} vs {exact}", n.value());
+        }
+    }
+
+    /// A system wider than `DENSE_SIGMA_MAX` in both directions takes the Lanczos path: its
+    /// largest singular value against nalgebra's dense complex SVD of D + C (e^{i theta} I - A)^{-1} B
+    /// built here (no code of this crate), at frequencies across [0, pi].
+    #[test]
+    fn lanczos_sigma_of_a_wide_system_matches_dense_svd() {
+        use nalgebra::{Complex, DMatrix};
+        let (n, m, p) = (3, DENSE_SIGMA_MAX + 4, DENSE_SIGMA_MAX + 2);
+        let wave = |i: usize, j: usize, k: usize| ((i * 31 + j * 17 + k * 7) % 23) as f64 / 23.0 - 0.5;
+        let a = la::from_rows(&[vec![0.5, 0.3, 0.0], vec![-0.3, 0.5, 0.1], vec![0.0, 0.2, -0.7]]);
+        let b = M::from_fn(n, m, |i, j| wave(i, j, 1));
+        let c = M::from_fn(p, n, |i, j| wave(i, j, 2));
+        let d = M::from_fn(p, m, |i, j| 0.1 * wave(i, j, 3));
+        let sys = Dss::new(a.clone(), b.clone(), c.clone(), d.clone(), "t").unwrap();
+        let ev = NormEvaluator::new(&sys).unwrap();
+        let cx = |x: &M| DMatrix::from_fn(x.nrows(), x.ncols(), |i, j| Complex::new(x[(i, j)], 0.0));
+        for theta in [0.0, 0.4, 1.3, 2.9, std::f64::consts::PI] {
+            let z = Complex::from_polar(1.0, theta);
+            let resolvent = (DMatrix::identity(n, n) * z - cx(&a)).try_inverse().unwrap();
+            let g = cx(&d) + cx(&c) * resolvent * cx(&b);
+            let want = g.singular_values().max();
+            let got = ev.sigma(theta).unwrap();
+            eprintln!("Lanczos vs dense SVD at theta {theta}: relative error {:.1e}", (got - want).abs() / want);
+            assert!((got - want).abs() < 1e-14 * want, "theta {theta}: {got} vs {want}");
+        }
+    }
+
     #[test]
     fn unstable_system_is_an_error() {
         assert!(hinf_norm(&first_order(1.2, 1.0, 1.0, 0.0), 8).is_err());
