@@ -498,6 +498,61 @@ mod tests {
         assert!(matches!(run_chunk(&p, &Canceller::Bypass, &spec, 64, 10), Err(Error::InvalidParameter { name, .. }) if name == "chunk"));
     }
 
+    /// A chunk's result with the given counts and eye metric (the other fields as a run fills them).
+    fn chunk_result(bits: u64, errors: u64, eye: f64, diverged: bool) -> BerResult {
+        let (p, spec) = ideal_spec(64);
+        let mut r = run_point(&p, &Canceller::Bypass, &spec).unwrap();
+        (r.bits, r.errors, r.eye, r.diverged, r.periods) = (bits, errors, eye, diverged, bits / 2);
+        r.divergence = diverged.then(|| "diverged at period 7: test".to_string());
+        r
+    }
+
+    /// Merging is documented: summed counts and periods, the bits-weighted mean eye, one interval
+    /// of the sums (k = 0: [0, 1 - 0.025^(1/n)] in closed form), and a diverged chunk makes the
+    /// point diverged with its reason and no BER.
+    #[test]
+    fn merge_sums_counts_and_weights_the_eye() {
+        let m = merge_chunks(&[chunk_result(640, 0, 0.5, false), chunk_result(1920, 0, 0.9, false)]).unwrap();
+        assert_eq!((m.bits, m.errors, m.periods, m.chunks, m.chunk, m.ber), (2560, 0, 1280, Some(2), None, Some(0.0)));
+        assert!((m.eye - (640.0 * 0.5 + 1920.0 * 0.9) / 2560.0).abs() < 1e-15, "{}", m.eye);
+        let [lo, hi] = m.ci95.unwrap();
+        let want = -(0.025f64.ln() / 2560.0).exp_m1();
+        assert!(lo == 0.0 && (hi - want).abs() < 1e-12 * want, "{hi} vs {want}");
+        let m = merge_chunks(&[chunk_result(640, 3, 0.5, false), chunk_result(640, 1, 0.5, true)]).unwrap();
+        assert!(m.diverged && m.ber.is_none() && m.ci95.is_none() && m.errors == 4);
+        assert_eq!(m.divergence.as_deref(), Some("diverged at period 7: test"));
+        assert!(matches!(merge_chunks(&[]), Err(Error::InvalidParameter { .. })));
+    }
+
+    /// The terminal's timing must lie on its bin grid (h / bins): off the grid, and a bad
+    /// offset, Eb/N0 or symbol count, are refused by name.
+    #[test]
+    fn run_point_refuses_bad_specs() {
+        let (p, spec) = ideal_spec(64);
+        let refused = |s: &BerSpec, name: &str| {
+            let r = run_point(&p, &Canceller::Bypass, s);
+            assert!(matches!(&r, Err(Error::InvalidParameter { name: n, .. }) if n == name), "{name}: {r:?}");
+        };
+        let mut s = spec.clone();
+        s.rx_delay = 0.5; // square pulse: one bin a period
+        refused(&s, "offset");
+        s.rx_per_period = Some(2); // now on the grid
+        assert!(run_point(&p, &Canceller::Bypass, &s).is_ok());
+        s.rx_delay = 0.5 + 1e-6;
+        refused(&s, "offset");
+        for off in [-0.25, 1.0, f64::NAN] {
+            let mut s = spec.clone();
+            s.offset = off;
+            refused(&s, "offset");
+        }
+        let mut s = spec.clone();
+        s.ebn0_db = f64::INFINITY;
+        refused(&s, "ebn0");
+        s = spec.clone();
+        s.symbols = 0;
+        refused(&s, "symbols");
+    }
+
     #[test]
     fn clopper_pearson_known_values() {
         // R: binom.test(5, 100)$conf.int = 0.01643180 0.11283491
