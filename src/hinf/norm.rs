@@ -268,24 +268,28 @@ mod tests {
         }
     }
 
+    /// Lightly damped pair at theta = 1.0003: a grid of 17 misses it, BBB must not; with a
+    /// feedthrough D too (the Hamiltonian's D terms: Ah = A + B D^' C^ and B D^ D^' B').
     #[test]
     fn resonant_peak_between_grid_points_is_found() {
-        // lightly damped pair at theta = 1.0003: a grid of 17 misses it, BBB must not
         let r = 0.9995f64;
         let th = 1.0003f64;
-        let a = la::from_rows(&[vec![r * th.cos(), -r * th.sin()], vec![r * th.sin(), r * th.cos()]]);
-        let sys = Dss::new(a, la::from_rows(&[vec![1.0], vec![0.0]]), la::from_rows(&[vec![1.0, 0.0]]), la::zeros(1, 1), "t").unwrap();
-        let ev = NormEvaluator::new(&sys).unwrap();
-        let n = ev.norm().unwrap();
-        // fine local search around the peak for the reference value
-        let mut best: f64 = 0.0;
-        for k in 0..20001 {
-            let t = th - 0.01 + 0.02 * k as f64 / 20000.0;
-            best = best.max(ev.sigma(t).unwrap());
+        for d in [0.0, 40.0, -25.0] {
+            let a = la::from_rows(&[vec![r * th.cos(), -r * th.sin()], vec![r * th.sin(), r * th.cos()]]);
+            let sys = Dss::new(a, la::from_rows(&[vec![1.0], vec![0.0]]), la::from_rows(&[vec![1.0, 0.0]]), la::from_rows(&[vec![d]]), "t").unwrap();
+            let ev = NormEvaluator::new(&sys).unwrap();
+            let n = ev.norm().unwrap();
+            // fine local search around the peak for the reference value
+            let mut best: f64 = 0.0;
+            for k in 0..20001 {
+                let t = th - 0.01 + 0.02 * k as f64 / 20000.0;
+                best = best.max(ev.sigma(t).unwrap());
+            }
+            eprintln!("resonant peak, d = {d}: BBB {} vs fine grid {best} (rel {:.1e})", n.upper, (n.upper - best).abs() / best);
+            assert!((n.upper - best).abs() < 1e-7 * best, "d = {d}: {} vs {best}", n.upper);
+            assert!(ev.below(n.upper * 1.0001).unwrap());
+            assert!(!ev.below(n.upper * 0.999).unwrap());
         }
-        assert!((n.upper - best).abs() < 1e-6 * best, "{} vs {best}", n.upper);
-        assert!(ev.below(n.upper * 1.0001).unwrap());
-        assert!(!ev.below(n.upper * 0.999).unwrap());
     }
 
     /// The grid peak and the reported value of a first-order system, against the closed form:
