@@ -167,6 +167,47 @@ mod tests {
         assert!(la::norm_max(&la::block(d, 2, 0, 2, 2)) > 0.0);
     }
 
+    /// The loop-back states are exactly those only the loop-back needs: dropping them leaves z
+    /// (from w and u_d) and y (from w) as they were, and y no longer sees u_d at all (the
+    /// loop-back path is gone), and the two sets partition the state. Time-domain runs of both
+    /// realisations on the same pseudo-random inputs.
+    #[test]
+    fn loop_back_states_carry_only_the_loop_back() {
+        let mut p = RelayParams::preset(Pulse::Square);
+        (p.l, p.f) = (1.5, 0.1);
+        let l = lift(&p, 4, 1).unwrap();
+        let (full, keep) = (&l.plant, l.states_without_loop_back());
+        let lb = l.loop_back_states();
+        // delayed P (2 states) and a delay line of two past u_d (4)
+        assert_eq!((lb.len(), keep.len() + lb.len()), (6, full.order()));
+        let cut = full.restrict(&keep);
+        let mut seed = 0.37f64;
+        let mut next = move || {
+            seed = (seed * 9301.0 + 0.49297).fract();
+            seed - 0.5
+        };
+        let (mut xf, mut xf0, mut xc) = (la::zeros(full.order(), 1), la::zeros(full.order(), 1), la::zeros(cut.order(), 1));
+        let mut worst: f64 = 0.0;
+        let mut y_u = 0.0; // |y| the full plant gets from u_d: the loop-back is really there
+        for _ in 0..8 {
+            let w = M::from_fn(full.n_w(), 1, |_, _| next());
+            let u = M::from_fn(2, 1, |_, _| next());
+            let u0 = la::zeros(2, 1);
+            let zf = &full.c1 * &xf + &full.d11 * &w + &full.d12 * &u;
+            let zc = &cut.c1 * &xc + &cut.d11 * &w + &cut.d12 * &u;
+            let yf0 = &full.c2 * &xf0 + &full.d21 * &w + &full.d22 * &u0;
+            let yc = &cut.c2 * &xc + &cut.d21 * &w + &cut.d22 * &u;
+            let yf = &full.c2 * &xf + &full.d21 * &w + &full.d22 * &u;
+            worst = worst.max(la::norm_max(&(&zf - &zc))).max(la::norm_max(&(&yf0 - &yc)));
+            y_u = f64::max(y_u, la::norm_max(&(&yf - &yf0)));
+            xf = &full.a * &xf + &full.b1 * &w + &full.b2 * &u;
+            xf0 = &full.a * &xf0 + &full.b1 * &w + &full.b2 * &u0;
+            xc = &cut.a * &xc + &cut.b1 * &w + &cut.b2 * &u;
+        }
+        assert!(worst < 1e-12, "dropping the loop-back states changed z or y by {worst:e}");
+        assert!(y_u > 1.0, "the full plant's y does not see u_d ({y_u})");
+    }
+
     #[test]
     fn state_dimensions_follow_the_delay() {
         let p = RelayParams::preset(Pulse::Square);
