@@ -16,7 +16,8 @@
 # Tests run against the mutants: the library's unit tests (`--lib`: every module of the core has
 # them, and the closed-form references of plant.rs and ber.rs live there), one compile a mutant;
 # MUTANTS_TESTS='--lib --test design_core' (cargo test target flags) widens that at the cost of a
-# second compile a mutant; MUTANTS_FILTER=ber:: runs only the tests whose names contain it.
+# second compile a mutant; MUTANTS_FILTER=ber:: runs only the tests whose names contain it (several,
+# space-separated: any of them); MUTANTS_EXCLUDE=REGEX leaves out the mutants it matches (--exclude-re).
 # pytest and rust-fmi are not run here.
 #
 # The mutants run in a scratch copy of the work tree ($MUTANTS_DIR, default
@@ -51,6 +52,7 @@ name=$(echo "$FILE" | tr / _)
 out="$DIR/out-$name"
 args=(--in-place --profile mutants --timeout "${MUTANTS_TIMEOUT:-300}" --build-timeout 1800 -f "$FILE" -o "$out")
 [ -n "$RE" ] && args+=(--re "$RE")
+[ -n "${MUTANTS_EXCLUDE:-}" ] && args+=(--exclude-re "$MUTANTS_EXCLUDE")
 [ -n "$SHARD" ] && args+=(--shard "$SHARD" --sharding round-robin)
 if [ -n "${MUTANTS_ITERATE:-}" ]; then
   args+=(--iterate)

@@ -553,6 +553,20 @@ mod tests {
         refused(&s, "symbols");
     }
 
+    /// The simulated path (a canceller in the loop, not the ideal relay's shortcut): the sampled
+    /// inverse on the paper's square-pulse relay at 8 dB, where the ideal relay's BER is
+    /// Q(sqrt(2 * 10^0.8)) = 1.9e-4: every bit decided, the loop stable, and at most 3 errors in
+    /// 640 bits (P(Bin(640, 1.9e-4) > 3) < 1e-5 for a canceller that loses nothing).
+    #[test]
+    fn simulated_point_with_a_canceller_decides_every_bit() {
+        let p = RelayParams::preset(Pulse::Square);
+        let spec = BerSpec::new(Pulse::Square, 8.0, 640, 5);
+        let r = run_point(&p, &Canceller::sample_inverse(&p).unwrap(), &spec).unwrap();
+        eprintln!("sampled inverse at 8 dB: {} errors in {} bits, {} periods, radius {}", r.errors, r.bits, r.periods, r.spectral_radius);
+        assert!(!r.diverged && r.spectral_radius < 1.0 && r.bits == 640 && r.periods >= 640);
+        assert!(r.errors <= 3, "{} errors", r.errors);
+    }
+
     #[test]
     fn clopper_pearson_known_values() {
         // R: binom.test(5, 100)$conf.int = 0.01643180 0.11283491
