@@ -507,8 +507,8 @@ mod tests {
         r
     }
 
-    /// Merging is documented: summed counts and periods, the bits-weighted mean eye, one interval
-    /// of the sums (k = 0: [0, 1 - 0.025^(1/n)] in closed form), and a diverged chunk makes the
+    /// Merging is documented: summed counts and periods, the BER and the bits-weighted mean eye
+    /// of the sums, one interval (k = 0: [0, 1 - 0.025^(1/n)] in closed form), and a diverged chunk makes the
     /// point diverged with its reason and no BER.
     #[test]
     fn merge_sums_counts_and_weights_the_eye() {
@@ -518,6 +518,8 @@ mod tests {
         let [lo, hi] = m.ci95.unwrap();
         let want = -(0.025f64.ln() / 2560.0).exp_m1();
         assert!(lo == 0.0 && (hi - want).abs() < 1e-12 * want, "{hi} vs {want}");
+        let m = merge_chunks(&[chunk_result(640, 3, 0.5, false), chunk_result(1920, 1, 0.9, false)]).unwrap();
+        assert_eq!((m.errors, m.ber), (4, Some(4.0 / 2560.0)));
         let m = merge_chunks(&[chunk_result(640, 3, 0.5, false), chunk_result(640, 1, 0.5, true)]).unwrap();
         assert!(m.diverged && m.ber.is_none() && m.ci95.is_none() && m.errors == 4);
         assert_eq!(m.divergence.as_deref(), Some("diverged at period 7: test"));
