@@ -31,6 +31,10 @@
       <Item name="adaptive" value="3" description="the library's adaptive canceller (sdrelay::adaptive): the designed Q with the internal model estimated online by whitened RLS (4 complex taps; whitener fitted during a start-up at -100 dB relay gain over 1e4 h, gain ramp over 2e4 h, guard), starting from the nominal single path; gamma is the designed Q's"/>
       <Item name="robust" value="4" description="the robust fixed canceller (sdrelay::robust, --robust D): stable for every relative loop-back channel error of modulus up to robust_margin; gamma is its verified bound"/>
     </EnumerationType>
+    <EnumerationType name="DesignMethod">
+      <Item name="fsfh" value="1" description="the paper's design: FSFH lifting with N fast steps a period, discrete H-infinity synthesis on the lifted plant (sdrelay design --method fsfh)"/>
+      <Item name="exact" value="2" description="the optimal sampled-data canceller without lifting approximation: gamma iteration on the exact gamma-equivalent discrete plant, every level verified by the exact sampled-data norm (sdrelay design --method exact; N then only sets the grid of the loop-back delay)"/>
+    </EnumerationType>
   </TypeDefinitions>
 
   <LogCategories>
@@ -65,8 +69,9 @@
     <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.0001" description="measurement-noise regularisation of the singular design problem; 0 &lt; eps &lt;= 1"/>
     <Enumeration name="canceller" valueReference="111" declaredType="CancellerKind" causality="parameter" variability="fixed" start="1" description="which canceller to run: 1 = hinf (designed), 2 = ideal (Q = I), 3 = adaptive, 4 = robust; every one is designed for the nominal channel (a2, r, L, f)"/>
     <Float64 name="robust_margin" valueReference="112" causality="parameter" variability="fixed" start="0.1" description="canceller = robust: the relative loop-back channel error (complex, gain and phase together) the design keeps stable; 0 &lt; robust_margin &lt; 1"/>
+    <Enumeration name="method" valueReference="130" declaredType="DesignMethod" causality="parameter" variability="fixed" start="1" description="how the canceller's Q is synthesised (canceller = hinf, adaptive): 1 = fsfh (the paper's FSFH lifting at N), 2 = exact (the optimal sampled-data canceller, no lifting approximation); the choice of sdrelay design --method. exact is refused with canceller = robust (an FSFH design); ignored by canceller = ideal"/>
 
-    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN for canceller = ideal)"/>
+    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop: method = fsfh the FSFH (lifted) bound, method = exact the exact sampled-data norm bound (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
   </ModelVariables>
 

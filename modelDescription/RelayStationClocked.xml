@@ -31,6 +31,10 @@
       <Item name="hinf" value="1" description="the sampled-data H-infinity canceller synthesised by the design core (FSFH, N, eps), verified gamma"/>
       <Item name="ideal" value="2" description="the ideal internal-model canceller Q = I: cancels the sampled loop-back exactly, u_d[n] = (F v)(n h); gamma not computed (NaN)"/>
     </EnumerationType>
+    <EnumerationType name="DesignMethod">
+      <Item name="fsfh" value="1" description="the paper's design: FSFH lifting with N fast steps a period, discrete H-infinity synthesis on the lifted plant (sdrelay design --method fsfh)"/>
+      <Item name="exact" value="2" description="the optimal sampled-data canceller without lifting approximation: gamma iteration on the exact gamma-equivalent discrete plant, every level verified by the exact sampled-data norm (sdrelay design --method exact; N then only sets the grid of the loop-back delay)"/>
+    </EnumerationType>
   </TypeDefinitions>
 
   <LogCategories>
@@ -87,8 +91,9 @@
     <Int32 name="N" valueReference="109" causality="parameter" variability="fixed" start="16" min="1" max="4096" description="fast-sample fast-hold lifting factor of the design; 1 &lt;= N &lt;= 4096"/>
     <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.0001" description="measurement-noise regularisation of the singular design problem; 0 &lt; eps &lt;= 1"/>
     <Enumeration name="canceller" valueReference="111" declaredType="CancellerKind" causality="parameter" variability="fixed" start="1" description="which canceller to run: 1 = hinf (designed), 2 = ideal (Q = I)"/>
+    <Enumeration name="method" valueReference="130" declaredType="DesignMethod" causality="parameter" variability="fixed" start="1" description="how the canceller's Q is synthesised (canceller = hinf, adaptive): 1 = fsfh (the paper's FSFH lifting at N), 2 = exact (the optimal sampled-data canceller, no lifting approximation); the choice of sdrelay design --method. exact is refused with canceller = robust (an FSFH design); ignored by canceller = ideal"/>
 
-    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN for canceller = ideal)"/>
+    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop: method = fsfh the FSFH (lifted) bound, method = exact the exact sampled-data norm bound (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
   </ModelVariables>
 

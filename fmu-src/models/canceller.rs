@@ -7,29 +7,12 @@
 use super::specs::canceller as md;
 use super::state::{load_ctrl, save_ctrl};
 use super::station::check_inputs;
-use super::synth::{read_params, synthesize, ParamVrs};
+use super::synth::{read_params, synthesize};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
 use crate::sim::closed::{runtime, Canceller, SampledCanceller};
 use crate::sim::events::{event_tolerance, OVERFLOW_LIMIT};
-
-static PARAMS: ParamVrs = ParamVrs {
-    h: Some(md::H),
-    a1: md::A1,
-    a2: md::A2,
-    r: md::R,
-    l: md::L,
-    f: md::F,
-    t_p: md::T_P,
-    t_f: md::T_F,
-    w: Some(md::W),
-    n: Some(md::N),
-    eps: Some(md::EPS),
-    kind: Some(md::CANCELLER),
-    robust_margin: Some(md::ROBUST_MARGIN),
-    channel: None,
-};
 
 #[derive(Clone, Default)]
 pub struct CancellerModel {
@@ -69,7 +52,7 @@ pub fn create() -> Box<dyn Model> {
 
 impl Model for CancellerModel {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
-        let lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let lp = read_params(s).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
         let k = runtime(&syn.canceller).map_err(|e| e.to_string())?.ok_or("the canceller FMU needs a canceller")?;
         s.set(md::GAMMA, syn.gamma);

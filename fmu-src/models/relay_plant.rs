@@ -5,48 +5,36 @@
 use super::specs::relay_plant as md;
 use super::state::{load_loop, save_loop};
 use super::station::check_inputs;
-use super::synth::{read_params, Channel, ChannelVrs, ParamVrs};
+use super::synth::{read_params, Channel, ChannelVrs};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
 use crate::sim::events::EventLoop;
 
-static PARAMS: ParamVrs = ParamVrs {
-    h: None,
-    a1: md::A1,
-    a2: md::A2,
-    r: md::R,
-    l: md::L,
-    f: md::F,
-    t_p: md::T_P,
-    t_f: md::T_F,
-    w: None,
-    n: None,
-    eps: None,
-    kind: None,
-    robust_margin: None,
-    channel: Some(&CHANNEL),
-};
-
-static CHANNEL: ChannelVrs = ChannelVrs { gain_scale: md::CHANNEL_GAIN_SCALE, phase_deg: md::CHANNEL_PHASE_DEG };
-
 #[derive(Clone, Default)]
 pub struct Plant {
     lp: Option<EventLoop>,
+    /// the drift parameters
+    vrs: Option<ChannelVrs>,
     /// the true channel's drift the loop runs with (taken at communication points)
     channel: Channel,
 }
 
 pub fn create() -> Box<dyn Model> {
-    Box::new(Plant::default())
+    Box::new(Plant { vrs: ChannelVrs::of(&md::SPEC), ..Default::default() })
 }
 
 impl Plant {
+    /// The drift set in the store, checked (the nominal channel where the FMU has none).
+    fn channel_set(&self, s: &Store) -> crate::Result<Channel> {
+        self.vrs.map_or(Ok(Channel::default()), |c| Channel::read(s, &c))
+    }
+
     /// Checks v and u_d; a new u_d (set at a communication point) is held from t on.
     fn take_inputs(&mut self, s: &Store, t: f64) -> ModelResult<[f64; 2]> {
         let v = check_inputs(s, &[md::V_I, md::V_Q], t)?;
         let ud = check_inputs(s, &[md::UD_I, md::UD_Q], t)?;
-        let ch = Channel::read(s, &CHANNEL).map_err(|e| e.to_string())?;
+        let ch = self.channel_set(s).map_err(|e| e.to_string())?;
         let l = self.lp.as_mut().ok_or("not initialised")?;
         if ch != self.channel {
             l.set_path_gains(&ch.path_gains(&l.params)).map_err(|e| e.to_string())?;
@@ -61,10 +49,10 @@ impl Plant {
 
 impl Model for Plant {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
-        let lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let lp = read_params(s).map_err(|e| e.to_string())?;
         self.lp = Some(EventLoop::new(&lp.p, None, t0, false).map_err(|e| e.to_string())?);
         self.channel = Channel::default();
-        let ch = Channel::read(s, &CHANNEL).map_err(|e| e.to_string())?;
+        let ch = self.channel_set(s).map_err(|e| e.to_string())?;
         if let (true, Some(l)) = (ch != self.channel, &mut self.lp) {
             l.set_path_gains(&ch.path_gains(&l.params)).map_err(|e| e.to_string())?;
             self.channel = ch;
@@ -74,7 +62,7 @@ impl Model for Plant {
 
     fn compute(&mut self, s: &mut Store, _t: f64) {
         // a drift set at this communication point shows in y now (a bad one fails the step)
-        if let (Ok(ch), Some(l)) = (Channel::read(s, &CHANNEL), &mut self.lp) {
+        if let (Ok(ch), Some(l)) = (self.channel_set(s), &mut self.lp) {
             if ch != self.channel && l.set_path_gains(&ch.path_gains(&l.params)).is_ok() {
                 self.channel = ch;
             }

@@ -3,10 +3,11 @@
 //! periodic input Clock). The two model files only give their value-reference tables.
 
 use super::state::{load_loop, save_loop};
-use super::synth::{read_params, synthesize, Channel, ParamVrs};
+use super::synth::{read_params, synthesize, vr_of, Channel, ChannelVrs};
 use crate::adaptive::{AdaptiveCanceller, C64, TAPS};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
+use crate::fmu::fmi3::spec::{ModelSpec, Ty};
 use crate::fmu::fmi3::store::Store;
 use crate::sim::analog::AnalogInput;
 use crate::sim::events::{event_tolerance, EventLoop, OVERFLOW_LIMIT};
@@ -14,6 +15,9 @@ use crate::sim::events::{event_tolerance, EventLoop, OVERFLOW_LIMIT};
 /// The continuous states of the modelDescription: x_F, x_P, x_Pd (two each, I and Q).
 pub const NX: usize = 6;
 
+/// The value references a station reads and writes, resolved by name from its
+/// modelDescription once per instance.
+#[derive(Clone, Copy)]
 pub struct StationVrs {
     pub v: [u32; 2],
     pub u: [u32; 2],
@@ -24,17 +28,19 @@ pub struct StationVrs {
     pub ys: Option<[u32; 2]>,
     pub states: [u32; NX],
     pub derivatives: [u32; NX],
-    pub params: ParamVrs,
     pub gamma: u32,
     pub order: u32,
     /// the input Clock that samples (None: internal sampling)
     pub clock: Option<u32>,
     /// outputs showing the adaptive canceller's channel estimate (None: not in this FMU)
     pub estimate: Option<EstimateVrs>,
+    /// the true channel's drift (None: the nominal channel)
+    pub channel: Option<ChannelVrs>,
 }
 
 /// The adaptive canceller's estimate: the complex taps at lags first_lag .. first_lag + 3 (re,
 /// im), the relay gain g of its start-up ramp and guard, the guard's events, the first lag.
+#[derive(Clone, Copy)]
 pub struct EstimateVrs {
     pub re: [u32; TAPS],
     pub im: [u32; TAPS],
@@ -43,9 +49,67 @@ pub struct EstimateVrs {
     pub first_lag: u32,
 }
 
+impl EstimateVrs {
+    /// The estimate outputs of this FMU (None: it has none).
+    pub fn of(spec: &ModelSpec) -> Option<EstimateVrs> {
+        let tap = |part: &str, k: usize| vr_of(spec, &format!("chat_{part}_{}", k + 1));
+        let (mut re, mut im) = ([0; TAPS], [0; TAPS]);
+        for k in 0..TAPS {
+            re[k] = tap("re", k)?;
+            im[k] = tap("im", k)?;
+        }
+        Some(EstimateVrs {
+            re,
+            im,
+            gain: vr_of(spec, "canceller_gain")?,
+            guard_events: vr_of(spec, "guard_events")?,
+            first_lag: vr_of(spec, "chat_first_lag")?,
+        })
+    }
+}
+
+/// The value reference of a variable the model needs (its modelDescription is part of the build:
+/// a missing one is a defect of this crate, caught by every test that instantiates the FMU).
+pub fn needed(spec: &ModelSpec, name: &str) -> u32 {
+    vr_of(spec, name).unwrap_or_else(|| panic!("the modelDescription of {} declares no `{name}`", spec.model_identifier))
+}
+
+/// The I/Q pair `<name>_I`, `<name>_Q`.
+fn pair(spec: &ModelSpec, name: &str) -> [u32; 2] {
+    [needed(spec, &format!("{name}_I")), needed(spec, &format!("{name}_Q"))]
+}
+
+/// The optional I/Q pair `<name>_I`, `<name>_Q`.
+fn pair_of(spec: &ModelSpec, name: &str) -> Option<[u32; 2]> {
+    Some([vr_of(spec, &format!("{name}_I"))?, vr_of(spec, &format!("{name}_Q"))?])
+}
+
+/// The modelDescription's continuous states, in the order of [`NX`]'s documentation.
+const STATE_NAMES: [&str; NX] = ["x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q"];
+
+impl StationVrs {
+    pub fn of(spec: &ModelSpec) -> StationVrs {
+        StationVrs {
+            v: pair(spec, "v"),
+            u: pair(spec, "u"),
+            y: pair(spec, "y"),
+            z: pair(spec, "z"),
+            ud: pair(spec, "ud"),
+            ys: pair_of(spec, "ys"),
+            states: STATE_NAMES.map(|n| needed(spec, n)),
+            derivatives: STATE_NAMES.map(|n| needed(spec, &format!("der({n})"))),
+            gamma: needed(spec, "gamma"),
+            order: needed(spec, "canceller_order"),
+            clock: spec.variables.iter().find(|v| v.ty == Ty::Clock).map(|v| v.vr),
+            estimate: EstimateVrs::of(spec),
+            channel: ChannelVrs::of(spec),
+        }
+    }
+}
+
 #[derive(Clone)]
 pub struct Station {
-    pub vrs: &'static StationVrs,
+    pub vrs: StationVrs,
     pub lp: Option<EventLoop>,
     /// With a static F (T_F = 0) the loop has no x_F: the modelDescription's two x_F states are
     /// then inert (derivative 0, seen by nothing) and keep the values set here.
@@ -57,13 +121,13 @@ pub struct Station {
 }
 
 impl Station {
-    pub fn new(vrs: &'static StationVrs) -> Station {
-        Station { vrs, lp: None, inert_xf: [0.0; 2], jumped: false, channel: Channel::default() }
+    pub fn new(spec: &ModelSpec) -> Station {
+        Station { vrs: StationVrs::of(spec), lp: None, inert_xf: [0.0; 2], jumped: false, channel: Channel::default() }
     }
 
     /// The drift set in the store, checked (the default where the FMU has none).
     fn channel_set(&self, s: &Store) -> ModelResult<Channel> {
-        self.vrs.params.channel.map_or(Ok(Channel::default()), |c| Channel::read(s, c).map_err(|e| e.to_string()))
+        self.vrs.channel.map_or(Ok(Channel::default()), |c| Channel::read(s, &c).map_err(|e| e.to_string()))
     }
 
     /// Takes the drift set in the store into the loop when a sample is due at t: a change of
@@ -168,7 +232,7 @@ pub fn check_inputs(s: &Store, vrs: &[u32], t: f64) -> ModelResult<[f64; 2]> {
 
 impl Model for Station {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
-        let lp = read_params(s, &self.vrs.params).map_err(|e| e.to_string())?;
+        let lp = read_params(s).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
         let l = EventLoop::new(&lp.p, Some(syn.canceller), t0, self.vrs.clock.is_some()).map_err(|e| e.to_string())?;
         let n = l.x().len();
@@ -216,7 +280,7 @@ impl Model for Station {
         let (ys, ud) = if self.sample_shown(l, s, t) { l.preview(v) } else { (l.last_sample(), l.held()) };
         let u = l.u();
         let y = l.y(v);
-        let vr = self.vrs;
+        let vr = &self.vrs;
         s.set2(vr.u[0], vr.u[1], u);
         s.set2(vr.y[0], vr.y[1], y);
         s.set2(vr.z[0], vr.z[1], [v[0] - u[0], v[1] - u[1]]);
@@ -301,7 +365,7 @@ impl Model for Station {
 
     fn directional_derivative(&self, s: &Store, t: f64, knowns: &[u32], seed: &[f64], unknowns: &[u32], out: &mut [f64]) -> ModelResult<()> {
         let l = self.lp.as_ref().ok_or("not initialised")?;
-        let vr = self.vrs;
+        let vr = &self.vrs;
         let (dx, dv) = seed_of(&vr.states, &vr.v, knowns, seed)?;
         let (ddx, dy, du) = analog_response(l, &dx, dv);
         // the sample and u_d move with the inputs only while a sample is shown (discrete)

@@ -9,43 +9,52 @@
 //! (`sdrelay::robust`, the library's `--robust D`), `canceller = adaptive` runs the library's
 //! adaptive canceller (`sdrelay::adaptive`: the designed Q, the internal model estimated online
 //! from the nominal single path on, sample by sample).
+//! `method = exact` synthesises Q by the library's exact sampled-data method (`sdrelay design
+//! --method exact`, no lifting approximation) instead of FSFH; gamma is then its verified
+//! sampled-data norm bound.
 //! Every canceller is designed for the nominal channel (r, L, f at a2); the channel's drift
 //! (`channel_gain_scale`, `channel_phase_deg`) changes the true channel only.
 //! Designs are cached per process by the bits of their parameters: instances with the same
 //! parameters share one synthesis.
 
+use crate::design::Method;
 use crate::error::{Error, Result};
+use crate::fmu::fmi3::spec::ModelSpec;
 use crate::fmu::fmi3::store::Store;
 use crate::linalg::{self as la};
 use crate::lti::{Ss, Tf};
 use crate::plant::{Pulse, RelayParams};
 use crate::sim::closed::Canceller;
 
-/// The value references of the loop parameters in one modelDescription (`None`: the FMU does
-/// not have that parameter).
-pub struct ParamVrs {
-    pub h: Option<u32>,
-    pub a1: u32,
-    pub a2: u32,
-    pub r: u32,
-    pub l: u32,
-    pub f: u32,
-    pub t_p: u32,
-    pub t_f: u32,
-    pub w: Option<u32>,
-    pub n: Option<u32>,
-    pub eps: Option<u32>,
-    pub kind: Option<u32>,
-    pub robust_margin: Option<u32>,
-    /// the true channel's drift (None: the channel is the nominal one)
-    pub channel: Option<&'static ChannelVrs>,
+/// The value of this FMU's variable `name` (None: the FMU has no such variable). Every FMU's
+/// parameters are read by name, so one reader serves them all whichever subset they declare.
+fn value(s: &Store, name: &str) -> Option<f64> {
+    s.spec.by_name(name).map(|v| s.get(v.vr))
+}
+
+/// The value of a parameter every loop FMU has.
+fn required(s: &Store, name: &str) -> Result<f64> {
+    value(s, name).ok_or_else(|| Error::param(name, format!("the modelDescription of {} declares no `{name}`", s.spec.model_identifier)))
+}
+
+/// The value reference of `name` in `spec`, if it has that variable.
+pub fn vr_of(spec: &ModelSpec, name: &str) -> Option<u32> {
+    spec.by_name(name).map(|v| v.vr)
 }
 
 /// The value references of the true channel's drift (tunable): a gain on a2 and a carrier
-/// phase offset of the (one) loop-back path.
+/// phase offset of every loop-back path. Resolved once per instance from the modelDescription.
+#[derive(Clone, Copy, Debug)]
 pub struct ChannelVrs {
     pub gain_scale: u32,
     pub phase_deg: u32,
+}
+
+impl ChannelVrs {
+    /// The drift parameters of this FMU (None: it runs the nominal channel).
+    pub fn of(spec: &ModelSpec) -> Option<ChannelVrs> {
+        Some(ChannelVrs { gain_scale: vr_of(spec, "channel_gain_scale")?, phase_deg: vr_of(spec, "channel_phase_deg")? })
+    }
 }
 
 /// The drift of the true channel now: a2 scale and the carrier phase offset in degrees (added
@@ -99,6 +108,8 @@ pub struct LoopParams {
     pub kind: Kind,
     /// relative channel error the robust design covers (`canceller = robust`)
     pub robust: f64,
+    /// how Q is synthesised (the `method` enumeration: the library's `sdrelay design --method`)
+    pub method: Method,
 }
 
 fn positive(x: f64, name: &str) -> Result<()> {
@@ -109,49 +120,61 @@ fn positive(x: f64, name: &str) -> Result<()> {
     }
 }
 
-/// Reads and checks the parameters. A failure names the variable and the accepted range.
-pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
-    let pulse = match v.w.map(|w| s.get(w) as i64) {
+/// Reads and checks the parameters this FMU declares (the others keep the preset's values). A
+/// failure names the variable and the accepted range.
+pub fn read_params(s: &Store) -> Result<LoopParams> {
+    let pulse = match value(s, "W").map(|w| w as i64) {
         None | Some(1) => Pulse::Square,
         Some(2) => Pulse::Rrc,
         Some(k) => return Err(Error::param("W", format!("must be 1 (square) or 2 (rrc), got {k}"))),
     };
     let mut p = RelayParams::preset(pulse);
-    let h_given = v.h.is_some();
-    p.h = v.h.map_or(1.0, |h| s.get(h));
-    p.a1 = s.get(v.a1);
-    p.a2 = s.get(v.a2);
-    p.r = s.get(v.r);
-    p.l = s.get(v.l);
-    p.f = s.get(v.f);
-    let (tp, tf) = (s.get(v.t_p), s.get(v.t_f));
+    let h = value(s, "h");
+    p.h = h.unwrap_or(1.0);
+    p.a1 = required(s, "a1")?;
+    p.a2 = required(s, "a2")?;
+    p.r = required(s, "r")?;
+    p.l = required(s, "L")?;
+    p.f = required(s, "f")?;
+    let (tp, tf) = (required(s, "T_P")?, required(s, "T_F")?);
     positive(tp, "T_P")?;
     if !(tf.is_finite() && tf >= 0.0) {
         return Err(Error::param("T_F", format!("must be finite and >= 0, got {tf}")));
     }
     p.post = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tp, 1.0]), 2, "T_P")?;
     p.anti_alias = if tf == 0.0 { Ss::gain(la::eye(2)) } else { Ss::from_tf_diag(&Tf::new(vec![1.0], vec![tf, 1.0]), 2, "T_F")? };
-    let n = match v.n.map(|k| s.get(k)) {
+    let n = match value(s, "N") {
         None => 1,
         Some(k) if k >= 1.0 && k <= crate::plant::MAX_LIFTING as f64 => k as usize,
         Some(k) => return Err(Error::param("N", format!("must be in 1..={}, got {k}", crate::plant::MAX_LIFTING))),
     };
-    let eps = v.eps.map_or(0.0, |e| s.get(e));
-    if v.eps.is_some() && !(eps.is_finite() && eps > 0.0 && eps <= 1.0) {
-        return Err(Error::param("eps", format!("must be in (0, 1], got {eps}")));
+    let eps = value(s, "eps");
+    if eps.is_some_and(|e| !(e.is_finite() && e > 0.0 && e <= 1.0)) {
+        return Err(Error::param("eps", format!("must be in (0, 1], got {}", eps.unwrap_or_default())));
     }
-    let kind = match v.kind.map(|k| s.get(k) as i64) {
+    let kind = match value(s, "canceller").map(|k| k as i64) {
         None | Some(1) => Kind::Hinf,
         Some(2) => Kind::Ideal,
         Some(3) => Kind::Adaptive,
         Some(4) => Kind::Robust,
         Some(k) => return Err(Error::param("canceller", format!("must be 1 (hinf), 2 (ideal), 3 (adaptive) or 4 (robust), got {k}"))),
     };
-    let robust = v.robust_margin.map_or(0.0, |m| s.get(m));
-    if v.robust_margin.is_some() && !(robust.is_finite() && robust > 0.0 && robust < 1.0) {
-        return Err(Error::param("robust_margin", format!("must be in (0, 1) (a relative channel error), got {robust}")));
+    let robust = value(s, "robust_margin");
+    if robust.is_some_and(|m| !(m.is_finite() && m > 0.0 && m < 1.0)) {
+        return Err(Error::param("robust_margin", format!("must be in (0, 1) (a relative channel error), got {}", robust.unwrap_or_default())));
     }
-    if h_given {
+    let method = match value(s, "method").map(|k| k as i64) {
+        None | Some(1) => Method::Fsfh,
+        Some(2) => Method::Exact,
+        Some(k) => return Err(Error::param("method", format!("must be 1 (fsfh) or 2 (exact), got {k}"))),
+    };
+    if method == Method::Exact && kind == Kind::Robust {
+        return Err(Error::param(
+            "method",
+            "exact is not available with canceller = robust (the robust design is an FSFH design): use method = fsfh",
+        ));
+    }
+    if h.is_some() {
         p.validate(n)?;
     } else {
         // the plant alone: any delay is exact; check the rest with a grid that contains L
@@ -162,10 +185,10 @@ pub fn read_params(s: &Store, v: &ParamVrs) -> Result<LoopParams> {
         q.h = if p.l > 0.0 { p.l } else { 1.0 };
         q.validate(1)?;
     }
-    if let Some(c) = v.channel {
-        Channel::read(s, c)?;
+    if let Some(c) = ChannelVrs::of(s.spec) {
+        Channel::read(s, &c)?;
     }
-    Ok(LoopParams { p, pulse, n, eps, kind, robust })
+    Ok(LoopParams { p, pulse, n, eps: eps.unwrap_or(0.0), kind, robust: robust.unwrap_or(0.0), method })
 }
 
 pub struct Synthesis {
@@ -202,10 +225,15 @@ fn designed(lp: &LoopParams) -> Result<Synthesis> {
         return Ok(Synthesis { canceller: c.clone(), gamma: *g, method: "design core (cached)" });
     }
     let robust = if lp.kind == Kind::Robust { lp.robust } else { 0.0 };
-    let opts = crate::design::DesignOptions { n: lp.n, eps: lp.eps, fine_n: 0, robust, ..Default::default() };
-    // the FSFH design alone: the FMU reports gamma and runs Q, it needs no exact norm
+    let opts = crate::design::DesignOptions { n: lp.n, eps: lp.eps, fine_n: 0, robust, method: lp.method, ..Default::default() };
     opts.validate()?;
-    let d = if robust > 0.0 { crate::robust::design(&lp.p, &opts, None)? } else { crate::design::design_core(&lp.p, &opts, None, None)? };
+    let d = match lp.method {
+        // the library's optimal sampled-data canceller (`sdrelay design --method exact`)
+        Method::Exact => crate::design::design(&lp.p, &opts)?,
+        // the FSFH design alone: the FMU reports gamma and runs Q, it needs no exact norm
+        Method::Fsfh if robust > 0.0 => crate::robust::design(&lp.p, &opts, None)?,
+        Method::Fsfh => crate::design::design_core(&lp.p, &opts, None, None)?,
+    };
     let im = &d.internal_model;
     for (sys, name) in [(&im.q, "Q"), (&im.g22, "G22")] {
         if sys.inputs() != 2 || sys.outputs() != 2 {
@@ -231,6 +259,7 @@ fn cache_key(lp: &LoopParams) -> Vec<u64> {
     let mut k: Vec<u64> = [p.h, p.f, p.r, p.l, p.a1, p.a2, lp.eps, robust].iter().map(|x| x.to_bits()).collect();
     k.push(lp.n as u64);
     k.push(lp.pulse as u64);
+    k.push(lp.method as u64);
     for m in [&p.post.a, &p.post.b, &p.post.c, &p.post.d, &p.anti_alias.a, &p.anti_alias.b, &p.anti_alias.c, &p.anti_alias.d] {
         k.push(m.nrows() as u64);
         for j in 0..m.ncols() {

@@ -1,6 +1,7 @@
 """FMPy 0.3.32 checks of the four FMUs (build them first: `cargo run --release -- fmu`)."""
 
 import ctypes
+import functools
 
 import numpy as np
 import pytest
@@ -280,6 +281,51 @@ def test_designed_canceller_matches_an_independent_simulation_of_the_exported_q(
     assert np.max(np.abs(got["ud"][::4] - 0.7489293709 * v[::4])) < 3e-10
 
 
+EXACT = 2  # the `method` enumeration: 1 fsfh, 2 exact
+
+
+@functools.lru_cache(maxsize=None)
+def cli_design(pulse, method):
+    """`sdrelay design --pulse P --method M --json` with the FMUs' defaults (no fine lifting)."""
+    return sp.sdrelay_json("design", "--pulse", pulse, "--method", method, "--fine-n", "0", "--json")
+
+
+@pytest.mark.parametrize("name", ["RelayStation", "RelayStationClocked", "Canceller"])
+@pytest.mark.parametrize("pulse, w", [("square", 1), ("rrc", 2)])
+def test_exact_method_gamma_is_the_librarys_optimum(units, name, pulse, w):
+    """method = exact runs the library's exact sampled-data synthesis (`sdrelay design --method
+    exact`): the same gamma (the same computation: measured 0), no larger than the exact
+    sampled-data norm of the FSFH canceller (square 0.2678982 against 0.2745294, RRC 0.0466713
+    against 0.0469271, README) and than the FSFH gamma the FMU reports with method = fsfh."""
+    unp = units[name]
+    exact = cli_design(pulse, "exact")
+    fsfh = cli_design(pulse, "fsfh")
+    g = fmu_gamma(unp, W=w, method=EXACT)
+    assert abs(g - exact["gamma"]) <= 1e-12 * exact["gamma"], (g, exact["gamma"])
+    assert g < fsfh["sampled_data_hinf"]
+    g_fsfh = fmu_gamma(unp, W=w)
+    assert abs(g_fsfh - fsfh["gamma"]) <= 1e-12 * fsfh["gamma"], (g_fsfh, fsfh["gamma"])
+    assert g < g_fsfh
+
+
+@pytest.mark.parametrize("params", [dict(), dict(f=0.3, a2=500.0, L=2.0)])
+def test_exact_method_canceller_matches_an_independent_simulation_of_the_exported_q(units, ofdm, params):
+    """RelayStation with method = exact against fmu_helpers.reference running the Youla parameter
+    Q that `sdrelay design --method exact` exports, in internal-model form with the reference's
+    own analog loop and sampled G22 (as for the FSFH canceller above). Measured: 2.4e-13 (preset)
+    and 1.2e-13 relative to the signal; the FSFH canceller's Q differs from it by 1e-2."""
+    t, v = ofdm
+    v = v[:320]
+    q = cli_design("square", "exact")["internal_model"]["q"]
+    got = run_cs(units["RelayStation"], v, DT, dict(params, method=EXACT))
+    ref = reference(v, DT, q=q, **params)
+    for k, r in (("u", "u"), ("y", "y"), ("z", "z"), ("ud", "ud_read")):
+        assert close(got[k], ref[r], 1e-11), (k, np.max(np.abs(got[k] - ref[r])))
+    # the test sees which Q runs: the FSFH canceller's output is far from the exact one's
+    fsfh = reference(v, DT, q=cli_design("square", "fsfh")["internal_model"]["q"], **params)
+    assert not close(got["u"], fsfh["u"], 1e-4)
+
+
 def test_designed_canceller_me_follows_cs(units, ofdm):
     """Model Exchange with CVode (rtol 1e-10) follows Co-Simulation with the designed canceller."""
     t, v = ofdm
@@ -398,6 +444,7 @@ def test_instances_do_not_interfere(units, ofdm):
         (dict(channel_gain_scale=float("nan")), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_gain_scale=-1.0), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_phase_deg=float("inf")), "channel_phase_deg", "finite"),
+        (dict(canceller=4, method=EXACT), "method", "robust"),
     ],
 )
 def test_bad_parameter_gives_error_and_log(units, params, name, needle):
@@ -433,6 +480,10 @@ def test_out_of_range_enumeration_and_integer_are_refused(units):
         with pytest.raises(FMICallException):
             f.setInt64([unp.vr["W"]], [7])
         assert "square" in log.text()
+        f.reset()
+        with pytest.raises(FMICallException):
+            f.setInt64([unp.vr["method"]], [3])
+        assert "`method`" in log.text() and "exact" in log.text(), log.text()
     finally:
         f.freeInstance()
 

@@ -194,6 +194,27 @@ def test_enumeration_parameters_are_integers_with_the_fmi3_values(ofdm):
         f.freeInstance()
 
 
+def test_exact_method_in_fmi2_is_the_fmi3_one(ofdm):
+    # method = 2 (exact) through fmi2SetInteger: the 3.0 FMU's gamma and output (the same exact
+    # synthesis), a different canceller from method = 1; an Integer that is no item is refused
+    t, v = ofdm
+    kw = dict(fmi_type="CoSimulation", input=_step_input(t[:80], v[:80], DT), stop_time=80 * DT, output_interval=DT, output=["u_I", "ud_I", "gamma"])
+    r2 = simulate_fmu(fmu2_path("RelayStation"), start_values=dict(method=2), **kw)
+    r3 = simulate_fmu(fmu_path("RelayStation"), start_values=dict(method=2), **kw)
+    fsfh = simulate_fmu(fmu2_path("RelayStation"), **kw)
+    assert np.array_equal(r2["ud_I"], r3["ud_I"]) and np.array_equal(r2["gamma"], r3["gamma"])
+    # the exact optimum (README: 0.2678982) below the FSFH gamma 0.2744948
+    assert round(r2["gamma"][-1], 7) == 0.2678982 and round(fsfh["gamma"][-1], 7) == 0.2744948
+    assert not np.allclose(r2["ud_I"], fsfh["ud_I"])
+    u = _Unpacked2("RelayStation")
+    f = u.slave()
+    try:
+        with pytest.raises(Exception):
+            f.setInteger([u.vr["method"]], [3])
+    finally:
+        f.freeInstance()
+
+
 @pytest.mark.parametrize("interface", ["me", "cs"])
 def test_directional_derivatives_match_finite_differences(interface):
     # Jacobian of the outputs (and, ME, the state derivatives) in the inputs (and, ME, the
