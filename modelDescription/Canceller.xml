@@ -55,6 +55,16 @@
 
     <Float64 name="ud_I" valueReference="16" causality="output" variability="discrete" description="held canceller output u_d (connect RelayPlant.ud_I); at a communication point t = n h it is u_d[n], computed from the y set at that point, in-phase"/>
     <Float64 name="ud_Q" valueReference="17" causality="output" variability="discrete" description="held canceller output u_d, quadrature"/>
+    <Float64 name="chat_re_1" valueReference="40" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 0 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_1" valueReference="44" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 0"/>
+    <Float64 name="chat_re_2" valueReference="41" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 1 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_2" valueReference="45" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 1"/>
+    <Float64 name="chat_re_3" valueReference="42" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 2 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_3" valueReference="46" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 2"/>
+    <Float64 name="chat_re_4" valueReference="43" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 3 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_4" valueReference="47" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 3"/>
+    <Float64 name="canceller_gain" valueReference="48" causality="output" variability="discrete" description="canceller = adaptive: the relay gain g of the start-up ramp and the guard (1 at full gain), after the last sample; 1 for the other cancellers"/>
+    <Float64 name="guard_events" valueReference="49" causality="output" variability="discrete" description="canceller = adaptive: how often the guard backed the gain off so far; 0 for the other cancellers"/>
 
     <Float64 name="h" valueReference="100" causality="parameter" variability="fixed" start="1" declaredType="Time" description="sampling period; finite, &gt; 0"/>
     <Float64 name="a1" valueReference="101" causality="parameter" variability="fixed" start="1" description="low-noise amplifier gain; finite, &gt;= 0"/>
@@ -73,14 +83,36 @@
 
     <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop: method = fsfh the FSFH (lifted) bound, method = exact the exact sampled-data norm bound (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
+    <Int32 name="chat_first_lag" valueReference="122" causality="calculatedParameter" variability="fixed" description="canceller = adaptive: the lag of chat_*_1 (the first non-zero lag of the nominal sampled loop-back); 0 for the other cancellers"/>
   </ModelVariables>
 
   <ModelStructure>
     <Output valueReference="16" dependencies="1 2" dependenciesKind="discrete discrete"/>
     <Output valueReference="17" dependencies="1 2" dependenciesKind="discrete discrete"/>
+    <Output valueReference="40" dependencies="" dependenciesKind=""/>
+    <Output valueReference="41" dependencies="" dependenciesKind=""/>
+    <Output valueReference="42" dependencies="" dependenciesKind=""/>
+    <Output valueReference="43" dependencies="" dependenciesKind=""/>
+    <Output valueReference="44" dependencies="" dependenciesKind=""/>
+    <Output valueReference="45" dependencies="" dependenciesKind=""/>
+    <Output valueReference="46" dependencies="" dependenciesKind=""/>
+    <Output valueReference="47" dependencies="" dependenciesKind=""/>
+    <Output valueReference="48" dependencies="" dependenciesKind=""/>
+    <Output valueReference="49" dependencies="" dependenciesKind=""/>
     <InitialUnknown valueReference="16"/>
     <InitialUnknown valueReference="17"/>
     <InitialUnknown valueReference="120"/>
     <InitialUnknown valueReference="121"/>
+    <InitialUnknown valueReference="40"/>
+    <InitialUnknown valueReference="41"/>
+    <InitialUnknown valueReference="42"/>
+    <InitialUnknown valueReference="43"/>
+    <InitialUnknown valueReference="44"/>
+    <InitialUnknown valueReference="45"/>
+    <InitialUnknown valueReference="46"/>
+    <InitialUnknown valueReference="47"/>
+    <InitialUnknown valueReference="48"/>
+    <InitialUnknown valueReference="49"/>
+    <InitialUnknown valueReference="122"/>
   </ModelStructure>
 </fmiModelDescription>

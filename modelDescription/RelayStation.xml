@@ -81,12 +81,20 @@
     <Float64 name="x_P_Q" valueReference="23" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of P, quadrature"/>
     <Float64 name="x_Pd_I" valueReference="24" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the copy of P driven by u_d(t-L) (produces u(t-L)), in-phase"/>
     <Float64 name="x_Pd_Q" valueReference="25" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the delayed copy of P, quadrature"/>
+    <Float64 name="x_Pd2_I" valueReference="140" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the copy of P driven by u_d(t-L_2) (produces u(t-L_2) for the extra path 2), in-phase (constant when L_2 equals L: that path then uses x_Pd)"/>
+    <Float64 name="x_Pd2_Q" valueReference="141" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the copy of P for path 2, quadrature"/>
+    <Float64 name="x_Pd3_I" valueReference="142" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the copy of P driven by u_d(t-L_3) (extra path 3), in-phase (constant when L_3 equals L or L_2)"/>
+    <Float64 name="x_Pd3_Q" valueReference="143" causality="local" variability="continuous" initial="exact" start="0" reinit="true" description="state of the copy of P for path 3, quadrature"/>
     <Float64 name="der(x_F_I)" valueReference="30" causality="local" variability="continuous" derivative="20"/>
     <Float64 name="der(x_F_Q)" valueReference="31" causality="local" variability="continuous" derivative="21"/>
     <Float64 name="der(x_P_I)" valueReference="32" causality="local" variability="continuous" derivative="22"/>
     <Float64 name="der(x_P_Q)" valueReference="33" causality="local" variability="continuous" derivative="23"/>
     <Float64 name="der(x_Pd_I)" valueReference="34" causality="local" variability="continuous" derivative="24"/>
     <Float64 name="der(x_Pd_Q)" valueReference="35" causality="local" variability="continuous" derivative="25"/>
+    <Float64 name="der(x_Pd2_I)" valueReference="150" causality="local" variability="continuous" derivative="140"/>
+    <Float64 name="der(x_Pd2_Q)" valueReference="151" causality="local" variability="continuous" derivative="141"/>
+    <Float64 name="der(x_Pd3_I)" valueReference="152" causality="local" variability="continuous" derivative="142"/>
+    <Float64 name="der(x_Pd3_Q)" valueReference="153" causality="local" variability="continuous" derivative="143"/>
 
     <Float64 name="h" valueReference="100" causality="parameter" variability="fixed" start="1" declaredType="Time" description="sampling period; finite, &gt; 0"/>
     <Float64 name="a1" valueReference="101" causality="parameter" variability="fixed" start="1" description="low-noise amplifier gain; finite, &gt;= 0"/>
@@ -103,6 +111,12 @@
     <Float64 name="robust_margin" valueReference="112" causality="parameter" variability="fixed" start="0.1" description="canceller = robust: the relative loop-back channel error (complex, gain and phase together) the design keeps stable; 0 &lt; robust_margin &lt; 1"/>
     <Float64 name="channel_gain_scale" valueReference="113" causality="parameter" variability="tunable" start="1" description="drift of the true loop-back channel: factor on a2 (the amplifier gain every path goes through); finite, 0 &lt;= x &lt;= 1e6. A value set before a sampling instant t0 + n h acts from that instant on (piecewise constant per period, the library's rule); the cancellers keep their nominal design"/>
     <Float64 name="channel_phase_deg" valueReference="114" causality="parameter" variability="tunable" start="0" description="drift of the true loop-back channel: carrier phase offset in degrees added to 2 pi f L; finite, |x| &lt;= 1e9. Takes effect at the next sampling instant, as channel_gain_scale"/>
+    <Float64 name="path2_r" valueReference="131" causality="parameter" variability="tunable" start="0" description="true loop-back channel, extra path 2 (a reflection): attenuation r_2; its loop gain is a1 a2 channel_gain_scale r_2 (the same amplifiers as the main path); 0 (the default) is the paper's single path; finite, 0 &lt;= x &lt;= 1e6. A value set before a sampling instant t0 + n h acts from that instant on, as channel_gain_scale; the cancellers keep their nominal single-path design"/>
+    <Float64 name="path2_L" valueReference="132" causality="parameter" variability="fixed" start="2" declaredType="Time" description="true loop-back channel, extra path 2: delay L_2; a whole multiple of h/N, 0 &lt;= L &lt;= 64 h; a delay equal to another path's shares that path's delayed copy of P"/>
+    <Float64 name="path2_phase_deg" valueReference="133" causality="parameter" variability="tunable" start="0" description="true loop-back channel, extra path 2: carrier phase offset in degrees, the path's phase being 2 pi f L_2 + this (+ channel_phase_deg, which turns every path); finite, |x| &lt;= 1e9; tunable as path2_r"/>
+    <Float64 name="path3_r" valueReference="134" causality="parameter" variability="tunable" start="0" description="true loop-back channel, extra path 3 (a reflection): attenuation r_3; its loop gain is a1 a2 channel_gain_scale r_3 (the same amplifiers as the main path); 0 (the default) is the paper's single path; finite, 0 &lt;= x &lt;= 1e6. A value set before a sampling instant t0 + n h acts from that instant on, as channel_gain_scale; the cancellers keep their nominal single-path design"/>
+    <Float64 name="path3_L" valueReference="135" causality="parameter" variability="fixed" start="3" declaredType="Time" description="true loop-back channel, extra path 3: delay L_3; a whole multiple of h/N, 0 &lt;= L &lt;= 64 h; a delay equal to another path's shares that path's delayed copy of P"/>
+    <Float64 name="path3_phase_deg" valueReference="136" causality="parameter" variability="tunable" start="0" description="true loop-back channel, extra path 3: carrier phase offset in degrees, the path's phase being 2 pi f L_3 + this (+ channel_phase_deg, which turns every path); finite, |x| &lt;= 1e9; tunable as path3_r"/>
     <Enumeration name="method" valueReference="130" declaredType="DesignMethod" causality="parameter" variability="fixed" start="1" description="how the canceller's Q is synthesised (canceller = hinf, adaptive): 1 = fsfh (the paper's FSFH lifting at N), 2 = exact (the optimal sampled-data canceller, no lifting approximation); the choice of sdrelay design --method. exact is refused with canceller = robust (an FSFH design); ignored by canceller = ideal"/>
 
     <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop: method = fsfh the FSFH (lifted) bound, method = exact the exact sampled-data norm bound (NaN for canceller = ideal)"/>
@@ -113,12 +127,12 @@
   <ModelStructure>
     <Output valueReference="10" dependencies="22" dependenciesKind="fixed"/>
     <Output valueReference="11" dependencies="23" dependenciesKind="fixed"/>
-    <Output valueReference="12" dependencies="1 20 24 25" dependenciesKind="fixed fixed fixed fixed"/>
-    <Output valueReference="13" dependencies="2 21 24 25" dependenciesKind="fixed fixed fixed fixed"/>
+    <Output valueReference="12" dependencies="1 20 24 25 140 141 142 143" dependenciesKind="fixed fixed tunable tunable tunable tunable tunable tunable"/>
+    <Output valueReference="13" dependencies="2 21 24 25 140 141 142 143" dependenciesKind="fixed fixed tunable tunable tunable tunable tunable tunable"/>
     <Output valueReference="14" dependencies="1 22" dependenciesKind="constant fixed"/>
     <Output valueReference="15" dependencies="2 23" dependenciesKind="constant fixed"/>
-    <Output valueReference="16" dependencies="1 2 20 21 24 25" dependenciesKind="discrete discrete discrete discrete discrete discrete"/>
-    <Output valueReference="17" dependencies="1 2 20 21 24 25" dependenciesKind="discrete discrete discrete discrete discrete discrete"/>
+    <Output valueReference="16" dependencies="1 2 20 21 24 25 140 141 142 143" dependenciesKind="discrete discrete discrete discrete discrete discrete discrete discrete discrete discrete"/>
+    <Output valueReference="17" dependencies="1 2 20 21 24 25 140 141 142 143" dependenciesKind="discrete discrete discrete discrete discrete discrete discrete discrete discrete discrete"/>
     <Output valueReference="40" dependencies="" dependenciesKind=""/>
     <Output valueReference="41" dependencies="" dependenciesKind=""/>
     <Output valueReference="42" dependencies="" dependenciesKind=""/>
@@ -129,12 +143,16 @@
     <Output valueReference="47" dependencies="" dependenciesKind=""/>
     <Output valueReference="48" dependencies="" dependenciesKind=""/>
     <Output valueReference="49" dependencies="" dependenciesKind=""/>
-    <ContinuousStateDerivative valueReference="30" dependencies="1 20 24 25" dependenciesKind="fixed fixed fixed fixed"/>
-    <ContinuousStateDerivative valueReference="31" dependencies="2 21 24 25" dependenciesKind="fixed fixed fixed fixed"/>
+    <ContinuousStateDerivative valueReference="30" dependencies="1 20 24 25 140 141 142 143" dependenciesKind="fixed fixed tunable tunable tunable tunable tunable tunable"/>
+    <ContinuousStateDerivative valueReference="31" dependencies="2 21 24 25 140 141 142 143" dependenciesKind="fixed fixed tunable tunable tunable tunable tunable tunable"/>
     <ContinuousStateDerivative valueReference="32" dependencies="22" dependenciesKind="fixed"/>
     <ContinuousStateDerivative valueReference="33" dependencies="23" dependenciesKind="fixed"/>
     <ContinuousStateDerivative valueReference="34" dependencies="24" dependenciesKind="fixed"/>
     <ContinuousStateDerivative valueReference="35" dependencies="25" dependenciesKind="fixed"/>
+    <ContinuousStateDerivative valueReference="150" dependencies="140" dependenciesKind="fixed"/>
+    <ContinuousStateDerivative valueReference="151" dependencies="141" dependenciesKind="fixed"/>
+    <ContinuousStateDerivative valueReference="152" dependencies="142" dependenciesKind="fixed"/>
+    <ContinuousStateDerivative valueReference="153" dependencies="143" dependenciesKind="fixed"/>
     <InitialUnknown valueReference="10"/>
     <InitialUnknown valueReference="11"/>
     <InitialUnknown valueReference="12"/>
@@ -149,6 +167,10 @@
     <InitialUnknown valueReference="33"/>
     <InitialUnknown valueReference="34"/>
     <InitialUnknown valueReference="35"/>
+    <InitialUnknown valueReference="150"/>
+    <InitialUnknown valueReference="151"/>
+    <InitialUnknown valueReference="152"/>
+    <InitialUnknown valueReference="153"/>
     <InitialUnknown valueReference="120"/>
     <InitialUnknown valueReference="121"/>
     <InitialUnknown valueReference="40"/>

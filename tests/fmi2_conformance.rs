@@ -10,6 +10,7 @@
 
 use sdrelay::fmu::fmi2::api::*;
 use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp, relay_station as rs};
+use sdrelay::fmu::models::station::NX;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
@@ -106,7 +107,7 @@ impl Inst {
                     // a diverging state (ME) or input (CS): an error that is not a refused call
                     if me {
                         go(fmi2EnterContinuousTimeMode(i.p));
-                        assert_eq!(fmi2SetContinuousStates(i.p, [f64::NAN; 6].as_ptr(), 6), ERROR);
+                        assert_eq!(fmi2SetContinuousStates(i.p, [f64::NAN; NX].as_ptr(), NX), ERROR);
                     } else {
                         assert_eq!(fmi2SetReal(i.p, &rs::V_I, 1, &f64::NAN), OK);
                         assert_eq!(fmi2DoStep(i.p, 0.0, 0.25, 1), ERROR);
@@ -225,11 +226,11 @@ fn event_info() -> EventInfo {
 
 /// Calls function `name` with well-formed arguments; returns its status.
 unsafe fn invoke(name: &str, p: *mut c_void) -> i32 {
-    let mut f64b = [0.0f64; 8];
+    let mut f64b = [0.0f64; NX];
     let mut ib = [0 as c_int; 8];
     let mut usz = 0usize;
     let mut strs = [null::<c_char>(); 2];
-    let x0 = [0.0f64; 6];
+    let x0 = [0.0f64; NX];
     let one = [0.5f64];
     let mut st: *mut c_void = null_mut();
     let mut info = event_info();
@@ -292,11 +293,11 @@ unsafe fn invoke(name: &str, p: *mut c_void) -> i32 {
             fmi2CompletedIntegratorStep(p, 1, &mut e, &mut t)
         }
         "fmi2SetTime" => fmi2SetTime(p, 0.0),
-        "fmi2SetContinuousStates" => fmi2SetContinuousStates(p, x0.as_ptr(), 6),
-        "fmi2GetDerivatives" => fmi2GetDerivatives(p, f64b.as_mut_ptr(), 6),
+        "fmi2SetContinuousStates" => fmi2SetContinuousStates(p, x0.as_ptr(), NX),
+        "fmi2GetDerivatives" => fmi2GetDerivatives(p, f64b.as_mut_ptr(), NX),
         "fmi2GetEventIndicators" => fmi2GetEventIndicators(p, null_mut(), 0),
-        "fmi2GetContinuousStates" => fmi2GetContinuousStates(p, f64b.as_mut_ptr(), 6),
-        "fmi2GetNominalsOfContinuousStates" => fmi2GetNominalsOfContinuousStates(p, f64b.as_mut_ptr(), 6),
+        "fmi2GetContinuousStates" => fmi2GetContinuousStates(p, f64b.as_mut_ptr(), NX),
+        "fmi2GetNominalsOfContinuousStates" => fmi2GetNominalsOfContinuousStates(p, f64b.as_mut_ptr(), NX),
         "fmi2SetRealInputDerivatives" => fmi2SetRealInputDerivatives(p, &rs::V_I, 1, [1].as_ptr(), one.as_ptr()),
         "fmi2GetRealOutputDerivatives" => fmi2GetRealOutputDerivatives(p, &rs::U_I, 1, [1].as_ptr(), f64b.as_mut_ptr()),
         "fmi2DoStep" => fmi2DoStep(p, 0.0, 0.25, 1),
@@ -631,8 +632,8 @@ fn model_exchange_refuses_results_past_stop_time() {
         assert_eq!(fmi2EnterContinuousTimeMode(i.p), OK);
         // CVode evaluates the right-hand side past its last step: accepted
         assert_eq!(fmi2SetTime(i.p, 2.5), OK);
-        let mut dx = [0.0; 6];
-        assert_eq!(fmi2GetDerivatives(i.p, dx.as_mut_ptr(), 6), OK);
+        let mut dx = [0.0; NX];
+        assert_eq!(fmi2GetDerivatives(i.p, dx.as_mut_ptr(), NX), OK);
         let mut y = 0.0;
         expect_error(&i, fmi2GetReal(i.p, &rs::U_I, 1, &mut y), "past stopTime = 2");
         expect_error(&i, fmi2EnterEventMode(i.p), "past stopTime = 2");
@@ -718,7 +719,15 @@ fn co_simulation_is_the_fmi3_result_bit_for_bit() {
 fn directional_derivatives_match_finite_differences_and_the_model_structure() {
     use sdrelay::fmu::fmi3::spec::{Causality, Ty};
     use std::collections::BTreeMap;
-    let configs: [&[(u32, f64)]; 3] = [&[], &[(rs::F, 0.3), (rs::L, 1.25)], &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)]];
+    // the last two with the extra path slots' gains (path 2 turned by 30 degrees, path 3 at
+    // 2.25 h), F static and dynamic
+    let configs: [&[(u32, f64)]; 5] = [
+        &[],
+        &[(rs::F, 0.3), (rs::L, 1.25)],
+        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)],
+        &[(rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
+        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
+    ];
     let mut checked = 0;
     for spec in [&rs::SPEC, &ca::SPEC, &rp::SPEC] {
         let mut knowns: Vec<u32> = spec.variables.iter().filter(|v| v.causality == Causality::Input && v.ty == Ty::Float64).map(|v| v.vr).collect();
@@ -748,7 +757,7 @@ fn directional_derivatives_match_finite_differences_and_the_model_structure() {
                         assert_eq!(fmi2NewDiscreteStates(i.p, &mut info), OK);
                         assert_eq!(fmi2EnterContinuousTimeMode(i.p), OK);
                         set(&i, &ins, &inputs(3, ins.len()));
-                        assert_eq!(fmi2SetContinuousStates(i.p, [0.3, -0.2, 0.5, 0.1, -0.4, 0.7].as_ptr(), 6), OK);
+                        assert_eq!(fmi2SetContinuousStates(i.p, [0.3, -0.2, 0.5, 0.1, -0.4, 0.7, 0.2, -0.6, 0.35, 0.15].as_ptr(), NX), OK);
                         assert_eq!(fmi2SetTime(i.p, if event { 1.0 } else { 0.6 }), OK);
                         if event {
                             assert_eq!(fmi2EnterEventMode(i.p), OK);

@@ -10,6 +10,7 @@
 
 use sdrelay::fmu::fmi3::api::*;
 use sdrelay::fmu::models::specs::{relay_station as rs, relay_station_clocked as rc};
+use sdrelay::fmu::models::station::NX;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
@@ -290,14 +291,14 @@ unsafe fn invoke(name: &str, p: *mut c_void, clocked: bool) -> i32 {
     let md_u = rs::U_I;
     let vin = rs::V_I;
     let clock = rc::SAMPLE;
-    let mut f64b = [0.0f64; 8];
+    let mut f64b = [0.0f64; NX];
     let mut i32b = [0i32; 8];
     let mut i64b = [0i64; 8];
     let mut u8b = [0u8; 8];
     let mut usz = [0usize; 8];
     let mut u64b = [0u64; 8];
     let mut vrb = [0u32; 8];
-    let x0 = [0.0f64; 6];
+    let x0 = [0.0f64; NX];
     let one = [0.5f64];
     let b = &mut u8b[0] as *mut u8;
     let (b1, b2, b3, b4, b5) =
@@ -403,11 +404,11 @@ unsafe fn invoke(name: &str, p: *mut c_void, clocked: bool) -> i32 {
         "fmi3EnterContinuousTimeMode" => fmi3EnterContinuousTimeMode(p),
         "fmi3CompletedIntegratorStep" => fmi3CompletedIntegratorStep(p, 1, b, b5),
         "fmi3SetTime" => fmi3SetTime(p, 0.0),
-        "fmi3SetContinuousStates" => fmi3SetContinuousStates(p, x0.as_ptr(), 6),
-        "fmi3GetContinuousStateDerivatives" => fmi3GetContinuousStateDerivatives(p, f64b.as_mut_ptr(), 6),
+        "fmi3SetContinuousStates" => fmi3SetContinuousStates(p, x0.as_ptr(), NX),
+        "fmi3GetContinuousStateDerivatives" => fmi3GetContinuousStateDerivatives(p, f64b.as_mut_ptr(), NX),
         "fmi3GetEventIndicators" => fmi3GetEventIndicators(p, null_mut(), 0),
-        "fmi3GetContinuousStates" => fmi3GetContinuousStates(p, f64b.as_mut_ptr(), 6),
-        "fmi3GetNominalsOfContinuousStates" => fmi3GetNominalsOfContinuousStates(p, f64b.as_mut_ptr(), 6),
+        "fmi3GetContinuousStates" => fmi3GetContinuousStates(p, f64b.as_mut_ptr(), NX),
+        "fmi3GetNominalsOfContinuousStates" => fmi3GetNominalsOfContinuousStates(p, f64b.as_mut_ptr(), NX),
         "fmi3GetNumberOfEventIndicators" => fmi3GetNumberOfEventIndicators(p, usz.as_mut_ptr()),
         "fmi3GetNumberOfContinuousStates" => fmi3GetNumberOfContinuousStates(p, usz.as_mut_ptr()),
         "fmi3EnterStepMode" => fmi3EnterStepMode(p),
@@ -718,7 +719,7 @@ fn me_protocol_run(hook: &Hook) -> Vec<u64> {
     let mut out = vec![];
     let mut flags = [0u8; 5];
     let mut next = 0.0;
-    let (mut x, mut dx) = ([0.0; 6], [0.0; 6]);
+    let (mut x, mut dx) = ([0.0; NX], [0.0; NX]);
     let stop = 3.0;
     unsafe {
         assert_eq!(fmi3EnterInitializationMode(i.p, 0, 0.0, 0.0, 1, stop), OK);
@@ -730,7 +731,7 @@ fn me_protocol_run(hook: &Hook) -> Vec<u64> {
             assert_eq!(fmi3UpdateDiscreteStates(i.p, f0, f1, f2, f3, f4, &mut next), OK, "{}", i.last_log());
             let mut y = [0.0; 4];
             assert_eq!(fmi3GetFloat64(i.p, [rs::U_I, rs::U_Q, rs::UD_I, rs::UD_Q].as_ptr(), 4, y.as_mut_ptr(), 4), OK);
-            assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
+            assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), NX), OK);
             out.extend(y.iter().chain(&x).map(|v| v.to_bits()));
             if t >= stop {
                 break;
@@ -741,15 +742,15 @@ fn me_protocol_run(hook: &Hook) -> Vec<u64> {
             for s in 0..n {
                 let ts = t + (t_end - t) * s as f64 / n as f64;
                 assert_eq!(fmi3SetTime(i.p, ts), OK);
-                assert_eq!(fmi3GetContinuousStateDerivatives(i.p, dx.as_mut_ptr(), 6), OK);
-                (0..6).for_each(|j| x[j] += (t_end - t) / n as f64 * dx[j]);
-                assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), 6), OK);
+                assert_eq!(fmi3GetContinuousStateDerivatives(i.p, dx.as_mut_ptr(), NX), OK);
+                (0..NX).for_each(|j| x[j] += (t_end - t) / n as f64 * dx[j]);
+                assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), NX), OK);
             }
             if t_end >= stop {
                 hook(&i, Phase::Stepped(0));
             }
             assert_eq!(fmi3SetTime(i.p, t_end), OK);
-            assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), 6), OK);
+            assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), NX), OK);
             let (mut enter, mut term) = (0u8, 0u8);
             assert_eq!(fmi3CompletedIntegratorStep(i.p, 1, &mut enter, &mut term), OK, "{}", i.last_log());
             assert_eq!(fmi3EnterEventMode(i.p), OK, "{}", i.last_log());
@@ -887,17 +888,17 @@ fn protocol_mistakes_are_refused_and_leave_the_run_unchanged() {
     // try points past the end of their last step) but nothing becomes a result there
     let clean = me_protocol_run(&|_, _| {});
     let sloppy = me_protocol_run(&|i, _| unsafe {
-        let mut x = [0.0; 6];
-        assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
+        let mut x = [0.0; NX];
+        assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), NX), OK);
         assert_eq!(fmi3SetTime(i.p, 3.5), OK);
-        let mut dx = [0.0; 6];
-        assert_eq!(fmi3GetContinuousStateDerivatives(i.p, dx.as_mut_ptr(), 6), OK);
+        let mut dx = [0.0; NX];
+        assert_eq!(fmi3GetContinuousStateDerivatives(i.p, dx.as_mut_ptr(), NX), OK);
         let mut y = [0.0];
         refused(i, "fmi3GetFloat64", "past stopTime = 3", |p| fmi3GetFloat64(p, &rs::U_I, 1, y.as_mut_ptr(), 1));
         let (mut e, mut term) = (0u8, 0u8);
         refused(i, "fmi3CompletedIntegratorStep", "past stopTime = 3", |p| fmi3CompletedIntegratorStep(p, 1, &mut e, &mut term));
         refused(i, "fmi3EnterEventMode", "past stopTime = 3", |p| fmi3EnterEventMode(p));
-        assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), 6), OK);
+        assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), NX), OK);
     });
     assert_eq!(clean, sloppy, "Model Exchange past stopTime: the run differs from the clean run");
 }
@@ -1113,8 +1114,8 @@ fn ud_at_a_sampling_instant_is_the_new_sample_in_every_fmu() {
 fn model_exchange_flags_derivative_jumps_for_integrator_restarts() {
     let i = instantiate(&rs::SPEC, true, false, &[]);
     let (mut f, mut next) = ([0u8; 5], 0.0);
-    let (mut x, mut y) = ([0.0; 6], [0.0; 6]);
-    let (mut before, mut after) = ([0.0; 6], [0.0; 6]);
+    let (mut x, mut y) = ([0.0; NX], [0.0; NX]);
+    let (mut before, mut after) = ([0.0; NX], [0.0; NX]);
     // (values changed, next event defined, next event)
     let upd = |f: &mut [u8; 5], next: &mut f64| unsafe {
         let [f0, f1, f2, f3, f4] = f;
@@ -1128,8 +1129,8 @@ fn model_exchange_flags_derivative_jumps_for_integrator_restarts() {
         unsafe {
             assert_eq!(fmi3EnterContinuousTimeMode(i.p), OK);
             assert_eq!(fmi3SetTime(i.p, t), OK);
-            assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), 6), OK);
-            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, before.as_mut_ptr(), 6), OK);
+            assert_eq!(fmi3GetContinuousStates(i.p, x.as_mut_ptr(), NX), OK);
+            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, before.as_mut_ptr(), NX), OK);
             assert_eq!(fmi3EnterEventMode(i.p), OK);
         }
         if jump {
@@ -1138,8 +1139,8 @@ fn model_exchange_flags_derivative_jumps_for_integrator_restarts() {
         }
         let (changed, defined, te) = upd(&mut f, &mut next);
         unsafe {
-            assert_eq!(fmi3GetContinuousStates(i.p, y.as_mut_ptr(), 6), OK);
-            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, after.as_mut_ptr(), 6), OK);
+            assert_eq!(fmi3GetContinuousStates(i.p, y.as_mut_ptr(), NX), OK);
+            assert_eq!(fmi3GetContinuousStateDerivatives(i.p, after.as_mut_ptr(), NX), OK);
         }
         assert_eq!(x, y, "t = {t}: the states keep their values");
         assert_eq!(before != after, jump, "t = {t}: the derivatives jump");
@@ -1222,8 +1223,16 @@ fn fd_jacobian(i: &Inst, unknowns: &[u32], knowns: &[u32], states: &[u32], prepa
 fn directional_derivatives_are_exact_and_match_the_model_structure() {
     use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp};
     use std::collections::BTreeMap;
-    // F static and dynamic; A_L = I and a rotation by 135 degrees (f L = 0.375)
-    let configs: [&[(u32, f64)]; 3] = [&[], &[(rs::F, 0.3), (rs::L, 1.25)], &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)]];
+    // F static and dynamic; A_L = I and a rotation by 135 degrees (f L = 0.375);
+    // and the extra path slots with gains (path 2 turned by 30 degrees, path 3 at 2.25 h), F
+    // static and dynamic
+    let configs: [&[(u32, f64)]; 5] = [
+        &[],
+        &[(rs::F, 0.3), (rs::L, 1.25)],
+        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)],
+        &[(rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
+        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
+    ];
     let mut checked = 0;
     for spec in [&rs::SPEC, &rc::SPEC, &ca::SPEC, &rp::SPEC] {
         let (knowns, unknowns) = knowns_unknowns(spec);
@@ -1242,8 +1251,8 @@ fn directional_derivatives_are_exact_and_match_the_model_structure() {
                     assert_eq!(update(&i), OK);
                     assert_eq!(fmi3EnterContinuousTimeMode(i.p), OK);
                     assert_eq!(fmi3SetTime(i.p, 1.0), OK);
-                    let x: Vec<f64> = (0..6).map(|k| (1.3 * k as f64 + 0.4).sin()).collect();
-                    assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), 6), OK);
+                    let x: Vec<f64> = (0..NX).map(|k| (1.3 * k as f64 + 0.4).sin()).collect();
+                    assert_eq!(fmi3SetContinuousStates(i.p, x.as_ptr(), NX), OK);
                 } else {
                     set(&i, &knowns, &(0..knowns.len()).map(|k| 0.2 + 0.1 * k as f64).collect::<Vec<_>>());
                 }

@@ -6,7 +6,7 @@
 
 use super::specs::canceller as md;
 use super::state::{load_ctrl, save_ctrl};
-use super::station::check_inputs;
+use super::station::{check_inputs, EstimateVrs};
 use super::synth::{read_params, synthesize};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
@@ -16,6 +16,8 @@ use crate::sim::events::{event_tolerance, OVERFLOW_LIMIT};
 
 #[derive(Clone, Default)]
 pub struct CancellerModel {
+    /// the channel-estimate outputs (None: the model description has none)
+    estimate: Option<EstimateVrs>,
     /// the canceller as designed and its runtime form
     k: Option<(Canceller, Box<dyn SampledCanceller>)>,
     h: f64,
@@ -47,7 +49,7 @@ impl CancellerModel {
 }
 
 pub fn create() -> Box<dyn Model> {
-    Box::new(CancellerModel::default())
+    Box::new(CancellerModel { estimate: EstimateVrs::of(&md::SPEC), ..Default::default() })
 }
 
 impl Model for CancellerModel {
@@ -57,7 +59,10 @@ impl Model for CancellerModel {
         let k = runtime(&syn.canceller).map_err(|e| e.to_string())?.ok_or("the canceller FMU needs a canceller")?;
         s.set(md::GAMMA, syn.gamma);
         s.set(md::CANCELLER_ORDER, k.order() as f64);
-        *self = CancellerModel { k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
+        if let Some(e) = &self.estimate {
+            e.set_first_lag(s, Some(k.as_ref()));
+        }
+        *self = CancellerModel { estimate: self.estimate, k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2] };
         Ok(())
     }
 
@@ -67,6 +72,9 @@ impl Model for CancellerModel {
             _ => self.ud,
         };
         s.set2(md::UD_I, md::UD_Q, ud);
+        if let Some(e) = &self.estimate {
+            e.show(s, self.k.as_ref().map(|(_, k)| k.as_ref()));
+        }
     }
 
     fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
@@ -99,11 +107,12 @@ impl Model for CancellerModel {
             _ => [[0.0; 2]; 2],
         };
         for (o, u) in out.iter_mut().zip(unknowns) {
-            let i = [md::UD_I, md::UD_Q]
-                .iter()
-                .position(|x| x == u)
-                .ok_or_else(|| format!("value reference {u} is not an unknown of the derivatives"))?;
-            *o = d[i][0] * dy[0] + d[i][1] * dy[1];
+            *o = match [md::UD_I, md::UD_Q].iter().position(|x| x == u) {
+                Some(i) => d[i][0] * dy[0] + d[i][1] * dy[1],
+                // the estimate moves with the samples taken, not with y now
+                None if self.estimate.is_some_and(|e| e.contains(*u)) => 0.0,
+                None => return Err(format!("value reference {u} is not an unknown of the derivatives")),
+            };
         }
         Ok(())
     }
@@ -121,7 +130,7 @@ impl Model for CancellerModel {
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
         let k = if r.bool()? { Some(load_ctrl(r)?) } else { None };
-        *self = CancellerModel { k, h: r.f64()?, t0: r.f64()?, k_next: r.u64()?, ud: [r.f64()?, r.f64()?] };
+        *self = CancellerModel { estimate: self.estimate, k, h: r.f64()?, t0: r.f64()?, k_next: r.u64()?, ud: [r.f64()?, r.f64()?] };
         Ok(())
     }
     fn box_clone(&self) -> Box<dyn Model> {

@@ -3,7 +3,7 @@
 //! any L: every change of u_d (at a communication point) reaches the delayed copy of P at + L.
 
 use super::specs::relay_plant as md;
-use super::state::{load_loop, save_loop};
+use super::state::{load_channel, load_loop, save_channel, save_loop};
 use super::station::check_inputs;
 use super::synth::{read_params, Channel, ChannelVrs};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
@@ -50,7 +50,7 @@ impl Plant {
 impl Model for Plant {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
         let lp = read_params(s).map_err(|e| e.to_string())?;
-        self.lp = Some(EventLoop::new(&lp.p, None, t0, false).map_err(|e| e.to_string())?);
+        self.lp = Some(EventLoop::new(&lp.truth(), None, t0, false).map_err(|e| e.to_string())?);
         self.channel = Channel::default();
         let ch = self.channel_set(s).map_err(|e| e.to_string())?;
         if let (true, Some(l)) = (ch != self.channel, &mut self.lp) {
@@ -131,12 +131,11 @@ impl Model for Plant {
         if let Some(l) = &self.lp {
             save_loop(w, l);
         }
-        w.f64(self.channel.scale);
-        w.f64(self.channel.phase_deg);
+        save_channel(w, &self.channel);
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
         self.lp = if r.bool()? { Some(load_loop(r)?) } else { None };
-        self.channel = Channel { scale: r.f64()?, phase_deg: r.f64()? };
+        self.channel = load_channel(r)?;
         if let Some(l) = &mut self.lp {
             if self.channel != Channel::default() {
                 l.set_path_gains(&self.channel.path_gains(&l.params)).map_err(|e| e.to_string())?;

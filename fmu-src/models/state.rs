@@ -3,6 +3,7 @@
 //! the same (deterministic) constructor and restores the state, so a deserialized instance
 //! continues bit for bit.
 
+use super::synth::{Channel, PathDrift};
 use crate::adaptive::{AdaptiveCanceller, EstimatorKind};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::linalg::M;
@@ -172,6 +173,24 @@ fn save_pair(w: &mut Writer, x: [f64; 2]) {
 
 fn load_pair(r: &mut Reader) -> CodecResult<[f64; 2]> {
     Ok([r.f64()?, r.f64()?])
+}
+
+/// The true channel a model runs (drift and extra path slots).
+pub fn save_channel(w: &mut Writer, c: &Channel) {
+    w.f64(c.scale);
+    w.f64(c.phase_deg);
+    for p in &c.paths {
+        w.f64(p.r);
+        w.f64(p.phase_deg);
+    }
+}
+
+pub fn load_channel(r: &mut Reader) -> CodecResult<Channel> {
+    let mut c = Channel { scale: r.f64()?, phase_deg: r.f64()?, ..Default::default() };
+    for p in &mut c.paths {
+        *p = PathDrift { r: r.f64()?, phase_deg: r.f64()? };
+    }
+    Ok(c)
 }
 
 pub fn save_loop(w: &mut Writer, l: &EventLoop) {

@@ -1,8 +1,9 @@
 //! The closed relay loop (plant + canceller) as an FMU model, shared by `RelayStation`
 //! (internal sampling: time events at t0 + k h) and `RelayStationClocked` (sampling by the
-//! periodic input Clock). The two model files only give their value-reference tables.
+//! periodic input Clock). The two model files only give their modelDescription: the value
+//! references are resolved by name from it.
 
-use super::state::{load_loop, save_loop};
+use super::state::{load_channel, load_loop, save_channel, save_loop};
 use super::synth::{read_params, synthesize, vr_of, Channel, ChannelVrs};
 use crate::adaptive::{AdaptiveCanceller, C64, TAPS};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
@@ -10,10 +11,12 @@ use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::spec::{ModelSpec, Ty};
 use crate::fmu::fmi3::store::Store;
 use crate::sim::analog::AnalogInput;
+use crate::sim::closed::SampledCanceller;
 use crate::sim::events::{event_tolerance, EventLoop, OVERFLOW_LIMIT};
 
-/// The continuous states of the modelDescription: x_F, x_P, x_Pd (two each, I and Q).
-pub const NX: usize = 6;
+/// The continuous states of the modelDescription: x_F, x_P, x_Pd, x_Pd2, x_Pd3 (two each, I
+/// and Q; the last two the delayed copies of P of the extra path slots).
+pub const NX: usize = 10;
 
 /// The value references a station reads and writes, resolved by name from its
 /// modelDescription once per instance.
@@ -85,7 +88,7 @@ fn pair_of(spec: &ModelSpec, name: &str) -> Option<[u32; 2]> {
 }
 
 /// The modelDescription's continuous states, in the order of [`NX`]'s documentation.
-const STATE_NAMES: [&str; NX] = ["x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q"];
+const STATE_NAMES: [&str; NX] = ["x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q", "x_Pd2_I", "x_Pd2_Q", "x_Pd3_I", "x_Pd3_Q"];
 
 impl StationVrs {
     pub fn of(spec: &ModelSpec) -> StationVrs {
@@ -111,9 +114,12 @@ impl StationVrs {
 pub struct Station {
     pub vrs: StationVrs,
     pub lp: Option<EventLoop>,
-    /// With a static F (T_F = 0) the loop has no x_F: the modelDescription's two x_F states are
-    /// then inert (derivative 0, seen by nothing) and keep the values set here.
-    inert_xf: [f64; 2],
+    /// the modelDescription's states the loop runs, in the loop's order ([`live_states`])
+    live: Vec<usize>,
+    /// The modelDescription's states the loop does not run (x_F with a static F, T_F = 0; the
+    /// copy of a path slot at the delay of an earlier path) are inert: derivative 0, seen by
+    /// nothing, keeping the values set here.
+    inert: [f64; NX],
     /// the last update_discrete switched a held input of the analog part
     jumped: bool,
     /// the true channel's drift the loop runs with (taken at a sampling instant)
@@ -122,7 +128,7 @@ pub struct Station {
 
 impl Station {
     pub fn new(spec: &ModelSpec) -> Station {
-        Station { vrs: StationVrs::of(spec), lp: None, inert_xf: [0.0; 2], jumped: false, channel: Channel::default() }
+        Station { vrs: StationVrs::of(spec), lp: None, live: Vec::new(), inert: [0.0; NX], jumped: false, channel: Channel::default() }
     }
 
     /// The drift set in the store, checked (the default where the FMU has none).
@@ -130,35 +136,37 @@ impl Station {
         self.vrs.channel.map_or(Ok(Channel::default()), |c| Channel::read(s, &c).map_err(|e| e.to_string()))
     }
 
-    /// Takes the drift set in the store into the loop when a sample is due at t: a change of
-    /// the channel acts from the next sampling instant on (piecewise constant per period).
-    fn take_channel(&mut self, ch: Channel, t: f64) -> ModelResult<()> {
+    /// Takes the channel set in the store into the loop when a sample is due at t (an internal
+    /// sampling instant, or the clock's tick): a change of the channel acts from the next
+    /// sampling instant on (piecewise constant per period).
+    fn take_channel(&mut self, s: &Store, ch: Channel, t: f64) -> ModelResult<()> {
+        let tick = self.clock_active(s);
+        if self.lp.as_ref().is_some_and(|l| tick || l.next_sample().is_some_and(|ts| l.is_due(ts, t))) {
+            self.apply_channel(ch)?;
+        }
+        Ok(())
+    }
+
+    /// Runs the loop with the channel `ch` from now on.
+    fn apply_channel(&mut self, ch: Channel) -> ModelResult<()> {
         let Some(l) = &mut self.lp else { return Ok(()) };
-        if ch != self.channel && l.next_sample().is_some_and(|ts| l.is_due(ts, t)) {
-            let gains = ch.path_gains(&l.params);
-            l.set_path_gains(&gains).map_err(|e| e.to_string())?;
+        if ch != self.channel {
+            l.set_path_gains(&ch.path_gains(&l.params)).map_err(|e| e.to_string())?;
             self.channel = ch;
         }
         Ok(())
     }
 
-    /// The loop's states in the modelDescription's order (the inert x_F in front when F is static).
+    /// The loop's states in the modelDescription's order (the inert ones as set).
     fn states(&self, l: &EventLoop, x: &mut [f64]) {
-        let lx = l.x();
-        let pad = NX - lx.len();
-        x[..pad].copy_from_slice(&self.inert_xf[..pad]);
-        x[pad..].copy_from_slice(lx);
+        x.copy_from_slice(&self.inert);
+        scatter(&self.live, l.x(), x);
     }
     fn set_loop_states(&mut self, x: &[f64]) {
         let Some(l) = &mut self.lp else { return };
-        let pad = NX - l.x().len();
-        self.inert_xf[..pad].copy_from_slice(&x[..pad]);
-        l.set_x(&x[pad..]);
-    }
-    fn loop_derivatives(l: &EventLoop, v: [f64; 2], dx: &mut [f64]) {
-        let pad = NX - l.x().len();
-        dx[..pad].iter_mut().for_each(|d| *d = 0.0);
-        l.derivative(v, &mut dx[pad..]);
+        self.inert.copy_from_slice(x);
+        let mut lx = [0.0; NX];
+        l.set_x(gather(&self.live, x, &mut lx));
     }
 
     fn v(&self, s: &Store) -> [f64; 2] {
@@ -178,21 +186,94 @@ impl Station {
     }
 }
 
-/// The loop's adaptive canceller, if it runs one.
-fn adaptive(l: &EventLoop) -> Option<&AdaptiveCanceller> {
-    l.ctrl().and_then(|c| c.as_any().downcast_ref::<AdaptiveCanceller>())
+/// The adaptive canceller, if that is what runs.
+fn adaptive(c: Option<&dyn SampledCanceller>) -> Option<&AdaptiveCanceller> {
+    c.and_then(|c| c.as_any().downcast_ref::<AdaptiveCanceller>())
+}
+
+impl EstimateVrs {
+    /// Initialization Mode: the first lag of the estimated taps (0 without the adaptive canceller).
+    pub fn set_first_lag(&self, s: &mut Store, c: Option<&dyn SampledCanceller>) {
+        s.set(self.first_lag, adaptive(c).map_or(0.0, |a| a.first_lag() as f64));
+    }
+
+    /// The estimate after the last sample (0 taps, gain 1, no guard event for the other cancellers).
+    pub fn show(&self, s: &mut Store, c: Option<&dyn SampledCanceller>) {
+        let (taps, g, events) =
+            adaptive(c).map_or(([C64::new(0.0, 0.0); TAPS], 1.0, 0), |a| (std::array::from_fn(|k| a.taps()[k]), a.gain(), a.stats.guard_events));
+        for (k, t) in taps.iter().enumerate() {
+            s.set(self.re[k], t.re);
+            s.set(self.im[k], t.im);
+        }
+        s.set(self.gain, g);
+        s.set(self.guard_events, events as f64);
+    }
+
+    /// Whether `vr` is one of the estimate's outputs (they move with the samples taken, not
+    /// with the inputs now: derivative 0).
+    pub fn contains(&self, vr: u32) -> bool {
+        self.re.contains(&vr) || self.im.contains(&vr) || self.gain == vr || self.guard_events == vr
+    }
+}
+
+/// Which modelDescription states the loop runs, in the loop's state order: x_F when F is
+/// dynamic, x_P, x_Pd, and the copy of each extra path slot whose delay no earlier path has (a
+/// slot at an earlier path's delay shares that path's copy of P: `RelayParams::loop_back`).
+fn live_states(l: &EventLoop) -> ModelResult<Vec<usize>> {
+    let p = &l.params;
+    let mut live: Vec<usize> = if l.analog().nf > 0 { vec![0, 1] } else { Vec::new() };
+    live.extend(2..6);
+    let mut delays = vec![p.l];
+    for (k, q) in p.extra_paths.iter().enumerate() {
+        if delays.iter().all(|d| (d - q.l).abs() > crate::plant::SAME_DELAY * p.h) {
+            delays.push(q.l);
+            live.extend([6 + 2 * k, 7 + 2 * k]);
+        }
+    }
+    if live.len() != l.x().len() || live.iter().any(|&j| j >= NX) {
+        return Err(format!(
+            "the loop has {} analog states; the modelDescription has {NX} (F of order 0 or 2, P of order 2, at most three delays)",
+            l.x().len()
+        ));
+    }
+    Ok(live)
+}
+
+/// dx/dt of the modelDescription's states (0 for the inert ones).
+fn loop_derivatives(live: &[usize], l: &EventLoop, v: [f64; 2], dx: &mut [f64]) {
+    let mut d = [0.0; NX];
+    l.derivative(v, &mut d[..live.len()]);
+    dx.iter_mut().for_each(|x| *x = 0.0);
+    scatter(live, &d[..live.len()], dx);
+}
+
+/// The loop's states (in `live` order) from the modelDescription's `x`, into `buf`.
+fn gather<'a>(live: &[usize], x: &[f64], buf: &'a mut [f64; NX]) -> &'a [f64] {
+    for (b, &j) in buf.iter_mut().zip(live) {
+        *b = x[j];
+    }
+    &buf[..live.len()]
+}
+
+/// The loop's states `lx` (in `live` order) into the modelDescription's `x`.
+fn scatter(live: &[usize], lx: &[f64], x: &mut [f64]) {
+    for (&j, &v) in live.iter().zip(lx) {
+        x[j] = v;
+    }
 }
 
 /// Exact first-order response of the analog loop (it is linear in its states and inputs): for
-/// a change `dx` of the states (the modelDescription's order, inert x_F in front when F is
-/// static) and `dv` of the input v, the change of dx/dt, y and u. Evaluating the loop's linear
-/// maps on the changes themselves applies the matrices, so the result is the matrix product.
-pub fn analog_response(l: &EventLoop, dx: &[f64; NX], dv: [f64; 2]) -> ([f64; NX], [f64; 2], [f64; 2]) {
+/// a change `dx` of the states (the modelDescription's order; `live` the ones the loop runs)
+/// and `dv` of the input v, the change of dx/dt, y and u. Evaluating the loop's linear maps on
+/// the changes themselves applies the matrices, so the result is the matrix product.
+fn analog_response(l: &EventLoop, live: &[usize], dx: &[f64; NX], dv: [f64; 2]) -> ([f64; NX], [f64; 2], [f64; 2]) {
     let a = l.analog();
-    let pad = NX - a.n_states();
-    let x = &dx[pad..];
+    let mut buf = [0.0; NX];
+    let x = gather(live, dx, &mut buf);
+    let mut d = [0.0; NX];
+    a.derivative(x, &AnalogInput { v: dv, ..Default::default() }, &mut d[..live.len()]);
     let mut ddx = [0.0; NX];
-    a.derivative(x, &AnalogInput { v: dv, ..Default::default() }, &mut ddx[pad..]);
+    scatter(live, &d[..live.len()], &mut ddx);
     (ddx, a.y(x, dv, &[]), a.u(x, [0.0; 2]))
 }
 
@@ -234,15 +315,12 @@ impl Model for Station {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
         let lp = read_params(s).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
-        let l = EventLoop::new(&lp.p, Some(syn.canceller), t0, self.vrs.clock.is_some()).map_err(|e| e.to_string())?;
-        let n = l.x().len();
-        if n != 4 && n != NX {
-            return Err(format!("the loop has {n} analog states; the modelDescription has {NX} (F of order 0 or 2, P of order 2)"));
-        }
+        let l = EventLoop::new(&lp.truth(), Some(syn.canceller), t0, self.vrs.clock.is_some()).map_err(|e| e.to_string())?;
+        self.live = live_states(&l)?;
         s.set(self.vrs.gamma, syn.gamma);
         s.set(self.vrs.order, l.canceller_order() as f64);
         if let Some(e) = &self.vrs.estimate {
-            s.set(e.first_lag, adaptive(&l).map_or(0.0, |a| a.first_lag() as f64));
+            e.set_first_lag(s, l.ctrl());
         }
         let x: Vec<f64> = self.vrs.states.iter().map(|vr| s.get(*vr)).collect();
         if let Some(k) = x.iter().position(|v| !(v.abs() < OVERFLOW_LIMIT)) {
@@ -253,26 +331,20 @@ impl Model for Station {
         self.channel = Channel::default();
         self.set_loop_states(&x);
         let ch = self.channel_set(s)?;
-        self.take_channel(ch, t0)
+        // the channel set before initialisation is the one of the first sample
+        self.apply_channel(ch)
     }
 
     fn compute(&mut self, s: &mut Store, t: f64) {
         // a drift set for the sample due now shows in that sample (a bad one fails the step)
         if let (Ok(ch), Some(l)) = (self.channel_set(s), &self.lp) {
             if self.sample_shown(l, s, t) {
-                let _ = self.take_channel(ch, t);
+                let _ = self.take_channel(s, ch, t);
             }
         }
         let Some(l) = &self.lp else { return };
         if let Some(e) = &self.vrs.estimate {
-            let (taps, g, events) =
-                adaptive(l).map_or(([C64::new(0.0, 0.0); TAPS], 1.0, 0), |a| (std::array::from_fn(|k| a.taps()[k]), a.gain(), a.stats.guard_events));
-            for (k, t) in taps.iter().enumerate() {
-                s.set(e.re[k], t.re);
-                s.set(e.im[k], t.im);
-            }
-            s.set(e.gain, g);
-            s.set(e.guard_events, events as f64);
+            e.show(s, l.ctrl());
         }
         let v = self.v(s);
         // A sample due at t is taken by fmi3UpdateDiscreteStates (or the next fmi3DoStep) with
@@ -290,7 +362,7 @@ impl Model for Station {
         }
         let (mut x, mut dx) = ([0.0; NX], [0.0; NX]);
         self.states(l, &mut x);
-        Self::loop_derivatives(l, v, &mut dx);
+        loop_derivatives(&self.live, l, v, &mut dx);
         for k in 0..NX {
             s.set(vr.states[k], x[k]);
             s.set(vr.derivatives[k], dx[k]);
@@ -300,7 +372,7 @@ impl Model for Station {
     fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
         let v = check_inputs(s, &self.vrs.v, t)?;
         let ch = self.channel_set(s)?;
-        self.take_channel(ch, t)?;
+        self.take_channel(s, ch, t)?;
         let err = |e: crate::Error| e.to_string();
         let pending = ch != self.channel;
         let l = self.lp.as_mut().ok_or("not initialised")?;
@@ -308,7 +380,7 @@ impl Model for Station {
         // a new drift not taken at t acts from the next sampling instant inside the step on
         if let Some(ts) = l.next_sample().filter(|&ts| pending && ts < t_end - event_tolerance(l.params.h, t_end)) {
             l.advance(t, ts, v).map_err(err)?;
-            self.take_channel(ch, ts)?;
+            self.take_channel(s, ch, ts)?;
             let l = self.lp.as_mut().ok_or("not initialised")?;
             return l.advance(ts, t_end, v).map_err(err);
         }
@@ -328,7 +400,7 @@ impl Model for Station {
     }
     fn derivatives(&self, s: &Store, _t: f64, dx: &mut [f64]) {
         if let Some(l) = &self.lp {
-            Self::loop_derivatives(l, self.v(s), dx);
+            loop_derivatives(&self.live, l, self.v(s), dx);
         }
     }
 
@@ -336,17 +408,17 @@ impl Model for Station {
         let active = self.clock_active(s);
         let v = check_inputs(s, &self.vrs.v, t)?;
         let ch = self.channel_set(s)?;
-        self.take_channel(ch, t)?;
+        self.take_channel(s, ch, t)?;
         let l = self.lp.as_mut().ok_or("not initialised")?;
         let err = |e: crate::Error| e.to_string();
         let (mut before, mut after) = ([0.0; NX], [0.0; NX]);
-        Self::loop_derivatives(l, v, &mut before);
+        loop_derivatives(&self.live, l, v, &mut before);
         l.process_due(t, v).map_err(err)?;
         if active {
             l.sample(v, t).map_err(err)?;
             l.process_due(t, v).map_err(err)?;
         }
-        Self::loop_derivatives(l, v, &mut after);
+        loop_derivatives(&self.live, l, v, &mut after);
         self.jumped = before.map(f64::to_bits) != after.map(f64::to_bits);
         Ok(l.next_event())
     }
@@ -367,7 +439,7 @@ impl Model for Station {
         let l = self.lp.as_ref().ok_or("not initialised")?;
         let vr = &self.vrs;
         let (dx, dv) = seed_of(&vr.states, &vr.v, knowns, seed)?;
-        let (ddx, dy, du) = analog_response(l, &dx, dv);
+        let (ddx, dy, du) = analog_response(l, &self.live, &dx, dv);
         // the sample and u_d move with the inputs only while a sample is shown (discrete)
         let (dys, dud) = if self.sample_shown(l, s, t) { (dy, canceller_response(l, dy)) } else { ([0.0; 2], [0.0; 2]) };
         let dz = [dv[0] - du[0], dv[1] - du[1]];
@@ -384,9 +456,7 @@ impl Model for Station {
                 .or_else(|| pair(vr.ud, dud))
                 .or_else(|| vr.ys.and_then(|p| pair(p, dys)))
                 // the estimate moves with the samples taken, not with the inputs now
-                .or_else(|| {
-                    vr.estimate.as_ref().and_then(|e| (e.re.contains(&u) || e.im.contains(&u) || e.gain == u || e.guard_events == u).then_some(0.0))
-                })
+                .or_else(|| vr.estimate.as_ref().and_then(|e| e.contains(u).then_some(0.0)))
                 .ok_or_else(|| format!("value reference {u} is not an unknown of this model's derivatives"))?;
         }
         Ok(())
@@ -397,24 +467,21 @@ impl Model for Station {
         if let Some(l) = &self.lp {
             save_loop(w, l);
         }
-        w.f64(self.inert_xf[0]);
-        w.f64(self.inert_xf[1]);
-        w.f64(self.channel.scale);
-        w.f64(self.channel.phase_deg);
+        w.f64s(&self.inert);
+        save_channel(w, &self.channel);
     }
     fn load(&mut self, r: &mut Reader) -> CodecResult<()> {
         self.lp = if r.bool()? { Some(load_loop(r)?) } else { None };
-        self.inert_xf = [r.f64()?, r.f64()?];
-        self.channel = Channel { scale: r.f64()?, phase_deg: r.f64()? };
-        if let Some(l) = &mut self.lp {
-            if self.channel != Channel::default() {
-                l.set_path_gains(&self.channel.path_gains(&l.params)).map_err(|e| e.to_string())?;
-            }
-        }
+        let inert = r.f64s()?;
+        self.inert = inert.try_into().map_err(|_| "serialized FMU state has the wrong number of continuous states".to_string())?;
+        // the rebuilt loop runs the nominal channel until the saved one is applied
+        self.channel = Channel::default();
+        self.apply_channel(load_channel(r)?)?;
         self.jumped = false;
-        if self.lp.as_ref().is_some_and(|l| l.x().len() != 4 && l.x().len() != NX) {
-            return Err("serialized loop has the wrong number of analog states".into());
-        }
+        self.live = match &self.lp {
+            Some(l) => live_states(l).map_err(|e| format!("serialized loop: {e}"))?,
+            None => Vec::new(),
+        };
         Ok(())
     }
     fn box_clone(&self) -> Box<dyn Model> {

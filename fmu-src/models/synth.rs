@@ -23,7 +23,7 @@ use crate::fmu::fmi3::spec::ModelSpec;
 use crate::fmu::fmi3::store::Store;
 use crate::linalg::{self as la};
 use crate::lti::{Ss, Tf};
-use crate::plant::{Pulse, RelayParams};
+use crate::plant::{rotation, LoopPath, Pulse, RelayParams};
 use crate::sim::closed::Canceller;
 
 /// The value of this FMU's variable `name` (None: the FMU has no such variable). Every FMU's
@@ -42,52 +42,100 @@ pub fn vr_of(spec: &ModelSpec, name: &str) -> Option<u32> {
     spec.by_name(name).map(|v| v.vr)
 }
 
+/// Extra loop-back path slots of the true channel (`path2_*`, `path3_*`) in the FMUs that
+/// have them: a fixed number, so that the modelDescription declares their delayed copies of P.
+pub const PATH_SLOTS: usize = 2;
+
 /// The value references of the true channel's drift (tunable): a gain on a2 and a carrier
-/// phase offset of every loop-back path. Resolved once per instance from the modelDescription.
+/// phase offset of every loop-back path, and the gain and phase offset of each extra path slot.
+/// Resolved once per instance from the modelDescription.
 #[derive(Clone, Copy, Debug)]
 pub struct ChannelVrs {
     pub gain_scale: u32,
     pub phase_deg: u32,
+    /// (r_k, phase offset) of the slots (None: the FMU has no extra path slots)
+    pub paths: Option<[(u32, u32); PATH_SLOTS]>,
+}
+
+/// The name of a slot's variable: `path2_r`, `path3_L`, ...
+fn slot_name(k: usize, what: &str) -> String {
+    format!("path{}_{what}", k + 2)
 }
 
 impl ChannelVrs {
     /// The drift parameters of this FMU (None: it runs the nominal channel).
     pub fn of(spec: &ModelSpec) -> Option<ChannelVrs> {
-        Some(ChannelVrs { gain_scale: vr_of(spec, "channel_gain_scale")?, phase_deg: vr_of(spec, "channel_phase_deg")? })
+        let slot = |k: usize| Some((vr_of(spec, &slot_name(k, "r"))?, vr_of(spec, &slot_name(k, "phase_deg"))?));
+        let paths = (|| Some([slot(0)?, slot(1)?]))();
+        Some(ChannelVrs { gain_scale: vr_of(spec, "channel_gain_scale")?, phase_deg: vr_of(spec, "channel_phase_deg")?, paths })
     }
 }
 
-/// The drift of the true channel now: a2 scale and the carrier phase offset in degrees (added
-/// to 2 pi f L).
+/// An extra path's tunable part: its attenuation r_k and carrier phase offset in degrees
+/// (added to 2 pi f L_k).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PathDrift {
+    pub r: f64,
+    pub phase_deg: f64,
+}
+
+/// The true channel now: the a2 scale and the carrier phase offset in degrees (added to every
+/// path's phase), and the extra paths' attenuations and phase offsets (0: the paper's single path).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Channel {
     pub scale: f64,
     pub phase_deg: f64,
+    pub paths: [PathDrift; PATH_SLOTS],
 }
 
 impl Default for Channel {
     fn default() -> Self {
-        Channel { scale: 1.0, phase_deg: 0.0 }
+        Channel { scale: 1.0, phase_deg: 0.0, paths: [PathDrift::default(); PATH_SLOTS] }
+    }
+}
+
+fn check_phase(name: &str, d: f64) -> Result<()> {
+    if d.is_finite() && d.abs() <= 1e9 {
+        Ok(())
+    } else {
+        Err(Error::param(name, format!("must be finite and in [-1e9, 1e9] deg, got {d}")))
+    }
+}
+
+fn check_gain(name: &str, x: f64) -> Result<()> {
+    if x.is_finite() && (0.0..=1e6).contains(&x) {
+        Ok(())
+    } else {
+        Err(Error::param(name, format!("must be finite and in [0, 1e6], got {x}")))
     }
 }
 
 impl Channel {
-    /// Reads and checks the drift; a failure names the variable.
+    /// Reads and checks the channel; a failure names the variable.
     pub fn read(s: &Store, v: &ChannelVrs) -> Result<Channel> {
         let name = |vr: u32| s.spec.var(vr).map_or("?", |v| v.name);
-        let (scale, d) = (s.get(v.gain_scale), s.get(v.phase_deg));
-        if !(scale.is_finite() && (0.0..=1e6).contains(&scale)) {
-            return Err(Error::param(name(v.gain_scale), format!("must be finite and in [0, 1e6], got {scale}")));
+        let mut ch = Channel { scale: s.get(v.gain_scale), phase_deg: s.get(v.phase_deg), ..Default::default() };
+        check_gain(name(v.gain_scale), ch.scale)?;
+        check_phase(name(v.phase_deg), ch.phase_deg)?;
+        for (d, &(r, phase)) in ch.paths.iter_mut().zip(v.paths.iter().flatten()) {
+            *d = PathDrift { r: s.get(r), phase_deg: s.get(phase) };
+            check_gain(name(r), d.r)?;
+            check_phase(name(phase), d.phase_deg)?;
         }
-        if !(d.is_finite() && d.abs() <= 1e9) {
-            return Err(Error::param(name(v.phase_deg), format!("must be finite and in [-1e9, 1e9] deg, got {d}")));
-        }
-        Ok(Channel { scale, phase_deg: d })
+        Ok(ch)
     }
 
-    /// The loop gains of the paths of `truth` under this drift.
+    /// The loop gains of the paths of `truth` (the main path, then the slots) under this
+    /// channel: a1 a2 s r_k A(2 pi f L_k + offset_k + channel offset), the main path's r fixed,
+    /// the slots' r_k from the channel.
     pub fn path_gains(&self, truth: &RelayParams) -> Vec<la::M> {
-        truth.drifted_path_gains(self.scale, self.phase_deg)
+        let g = truth.a1 * truth.a2 * self.scale;
+        let main = truth.main_path();
+        let mut gains = vec![la::scale(g * main.r, &rotation(main.phase(truth.f) + self.phase_deg.to_radians()))];
+        for (p, d) in truth.extra_paths.iter().zip(&self.paths) {
+            gains.push(la::scale(g * d.r, &rotation(p.phase(truth.f) + (self.phase_deg + d.phase_deg).to_radians())));
+        }
+        gains
     }
 }
 
@@ -110,6 +158,26 @@ pub struct LoopParams {
     pub robust: f64,
     /// how Q is synthesised (the `method` enumeration: the library's `sdrelay design --method`)
     pub method: Method,
+    /// the delays L_k of the true channel's extra path slots (empty: the FMU has none)
+    pub slots: Vec<f64>,
+}
+
+impl LoopParams {
+    /// The true relay the loop runs: the nominal one (`p`, what every canceller is designed
+    /// for) with the extra path slots at their delays, their gains set by [`Channel`].
+    pub fn truth(&self) -> RelayParams {
+        RelayParams { extra_paths: self.slots.iter().map(|&l| LoopPath::new(0.0, l)).collect(), ..self.p.clone() }
+    }
+}
+
+/// A library error about an extra path (`path 2 L`) named as the FMU's variable (`path2_L`).
+fn fmu_names(e: Error) -> Error {
+    match e {
+        Error::InvalidParameter { name, reason } if name.starts_with("path ") => {
+            Error::param(name.replacen("path ", "path", 1).replace(' ', "_"), reason)
+        }
+        e => e,
+    }
 }
 
 fn positive(x: f64, name: &str) -> Result<()> {
@@ -174,12 +242,17 @@ pub fn read_params(s: &Store) -> Result<LoopParams> {
             "exact is not available with canceller = robust (the robust design is an FSFH design): use method = fsfh",
         ));
     }
+    let slots: Vec<f64> = (0..PATH_SLOTS).map_while(|k| value(s, &slot_name(k, "L"))).collect();
+    let lp = LoopParams { p, pulse, n, eps: eps.unwrap_or(0.0), kind, robust: robust.unwrap_or(0.0), method, slots };
+    let p = &lp.p;
     if h.is_some() {
-        p.validate(n)?;
+        lp.truth().validate(n).map_err(fmu_names)?;
     } else {
         // the plant alone: any delay is exact; check the rest with a grid that contains L
-        if !(p.l.is_finite() && p.l >= 0.0 && p.l <= 1e6) {
-            return Err(Error::param("L", format!("must be finite and in [0, 1e6], got {}", p.l)));
+        for (l, name) in std::iter::once((p.l, "L".to_string())).chain(lp.slots.iter().enumerate().map(|(k, &l)| (l, slot_name(k, "L")))) {
+            if !(l.is_finite() && (0.0..=1e6).contains(&l)) {
+                return Err(Error::param(name, format!("must be finite, >= 0 and <= 1e6, got {l}")));
+            }
         }
         let mut q = p.clone();
         q.h = if p.l > 0.0 { p.l } else { 1.0 };
@@ -188,7 +261,7 @@ pub fn read_params(s: &Store) -> Result<LoopParams> {
     if let Some(c) = ChannelVrs::of(s.spec) {
         Channel::read(s, &c)?;
     }
-    Ok(LoopParams { p, pulse, n, eps: eps.unwrap_or(0.0), kind, robust: robust.unwrap_or(0.0), method })
+    Ok(lp)
 }
 
 pub struct Synthesis {

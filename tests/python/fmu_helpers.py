@@ -10,6 +10,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from lifted_plant import carrier_rotation, loop_gain, sampled_loop_back
@@ -80,13 +81,25 @@ def ofdm_signal(n_blocks=2, n_carriers=64, cp=16, symbol_period=2.0, dt=0.25, se
 PRESET = dict(h=1.0, a1=1.0, a2=2000.0, r=0.15, L=1.0, f=10000.0, T_P=0.001, T_F=0.0)
 
 
-def reference(v, dt, q=None, **kw):
+def rotation(phase):
+    """The carrier rotation by `phase` radians, in the form of lifted_plant.carrier_rotation."""
+    c, s = np.cos(phase), np.sin(phase)
+    return np.array([[c, s], [-s, c]])
+
+
+def reference(v, dt, q=None, paths=(), **kw):
     """Exact closed-loop response to v held on [k dt, (k+1) dt). h/dt and L/dt must be integers.
     The canceller: q None is the ideal internal model Q = I (u_d[n] = (F v)(n h), the FMUs'
     `canceller = ideal`); q a design file's Youla parameter Q (`internal_model.q`) run in internal-model form
     u_d = Q (y_d - G22 u_d) on the simulated sample y_d, with G22 built from the formulas
     (lifted_plant.sampled_loop_back; F = I and L = q h only). alpha and A_L come from the paper's
-    definitions (lifted_plant). Returns a dict of arrays at t_{k+1} (k = 0..K-1), evaluated with
+    definitions (lifted_plant). `paths`: extra loop-back paths of the true channel (the FMUs'
+    path slots), each (r_k, L_k, phase offset in degrees), added to y as
+    a1 a2 r_k A(2 pi f L_k + offset) u(t - L_k) with a delayed copy of P of their own; r_k and the
+    offset may be arrays over the sampling periods n (the value of period n holding on
+    [n h, (n + 1) h): the FMUs' rule for tunable channel parameters), with F = I only. The
+    canceller keeps its nominal single-path model. Returns a dict of arrays at t_{k+1}
+    (k = 0..K-1), evaluated with
     the input v_k held (as FMPy records after each fmi3DoStep): u, y, z, ud (the value held over
     step k) and ud_read (what the FMU reports at t_{k+1} before the next input is set: at a
     sampling instant the new sample, computed from the input still set, v_k; else the held
@@ -98,18 +111,36 @@ def reference(v, dt, q=None, **kw):
     ql = int(round(L / dt))
     assert abs(m * dt - h) < 1e-12 and abs(ql * dt - L) < 1e-12
     G = loop_gain(p["a1"], p["a2"], p["r"]) * carrier_rotation(p["f"], L)
+    npath = len(paths)
+    qk = [int(round(lk / dt)) for _, lk, _ in paths]
+    assert all(abs(qj * dt - lk) < 1e-12 for qj, (_, lk, _) in zip(qk, paths))
+    periods = (len(v) + m - 1) // m
+
+    def path_gain(j, n):
+        r, lk, off = paths[j]
+        r_n, off_n = np.broadcast_to(r, (periods,))[n], np.broadcast_to(off, (periods,))[n]
+        return loop_gain(p["a1"], p["a2"], r_n) * carrier_rotation(p["f"], lk) @ rotation(np.deg2rad(off_n))
+
+    varying = any(np.ndim(r) or np.ndim(off) for r, _, off in paths)
+    assert TF == 0 or not varying, "time-varying path gains with F = I only (they enter F's dynamics otherwise)"
     I2 = np.eye(2)
     Z = np.zeros((2, 2))
-    # states: xF (F on v + G u(t-L)), xP, xPd, xFv (F on v alone: what the ideal canceller sends)
-    # inputs: v, ud, udel
+    # states: xF (F on v + G u(t-L) + sum_k G_k u(t-L_k)), xP, xPd, xFv (F on v alone: what the
+    # ideal canceller sends), xPd_k; inputs: v, ud, udel, udel_k
     if TF > 0:
         AF, BF, CF, DF = -I2 / TF, I2 / TF, I2, Z
     else:
         AF, BF, CF, DF = Z, Z, Z, I2
     AP, BP = -I2 / TP, I2 / TP
-    A = np.block([[AF, Z, BF @ G, Z], [Z, AP, Z, Z], [Z, Z, AP, Z], [Z, Z, Z, AF]])
-    B = np.block([[BF, Z, Z], [Z, BP, Z], [Z, Z, BP], [BF, Z, Z]])
-    n, nu = A.shape[0], B.shape[1]
+    n, nu = 8 + 2 * npath, 6 + 2 * npath
+    A = np.zeros((n, n))
+    B = np.zeros((n, nu))
+    A[0:2, 0:2], A[0:2, 4:6], A[2:4, 2:4], A[4:6, 4:6], A[6:8, 6:8] = AF, BF @ G, AP, AP, AF
+    B[0:2, 0:2], B[2:4, 2:4], B[4:6, 4:6], B[6:8, 0:2] = BF, BP, BP, BF
+    for j in range(npath):
+        A[0:2, 8 + 2 * j : 10 + 2 * j] = BF @ path_gain(j, 0)
+        A[8 + 2 * j : 10 + 2 * j, 8 + 2 * j : 10 + 2 * j] = AP
+        B[8 + 2 * j : 10 + 2 * j, 6 + 2 * j : 8 + 2 * j] = BP
     E = expm(np.block([[A, B], [np.zeros((nu, n + nu))]]) * dt)
     Phi, Gam = E[:n, :n], E[:n, n:]
     if q is not None:
@@ -121,27 +152,36 @@ def reference(v, dt, q=None, **kw):
     ud = np.zeros(2)
     held = []
     out = {k: np.zeros((len(v), 2)) for k in ("u", "y", "z", "ud", "ud_read")}
-    def sample(vk):
+
+    def antenna(vk, period):
+        """v + the loop-back at the antenna, before F."""
+        e = vk + G @ x[4:6]
+        for j in range(npath):
+            e = e + path_gain(j, period) @ x[8 + 2 * j : 10 + 2 * j]
+        return e
+
+    def sample(vk, period):
         """u_d of a sample now with input vk (and, designed canceller, the error e)."""
         if q is None:
             return CF @ x[6:8] + DF @ vk, None
-        e = CF @ x[0:2] + DF @ (vk + G @ x[4:6]) - cg @ sg
+        e = CF @ x[0:2] + DF @ antenna(vk, period) - cg @ sg
         return cq @ sq + dq @ e, e
 
     for k in range(len(v)):
         vk = v[k]
         if k % m == 0:
-            ud, e = sample(vk)
+            ud, e = sample(vk, k // m)
             if q is not None:
                 sq = aq @ sq + bq @ e
                 sg = ag @ sg + bg @ ud
         held.append(ud)
-        udel = held[k - ql] if k >= ql else np.zeros(2)
-        x = Phi @ x + Gam @ np.concatenate([vk, ud, udel])
+        delayed = [held[k - d] if k >= d else np.zeros(2) for d in [ql] + qk]
+        x = Phi @ x + Gam @ np.concatenate([vk, ud] + delayed)
         u = x[2:4]
-        y = CF @ x[0:2] + DF @ (vk + G @ x[4:6])
+        y = CF @ x[0:2] + DF @ antenna(vk, k // m)
         out["u"][k], out["y"][k], out["z"][k], out["ud"][k] = u, y, vk - u, ud
-        out["ud_read"][k] = sample(vk)[0] if (k + 1) % m == 0 else ud
+        # the channel of the next period is set with its first input, after this reading
+        out["ud_read"][k] = sample(vk, k // m)[0] if (k + 1) % m == 0 else ud
     return out
 
 
@@ -193,3 +233,22 @@ def record_cs(f, unp, v, dt, names, t0=0.0, k0=0):
         for name in names:
             out[name][k] = f.getFloat64([unp.vr[name + "_I"], unp.vr[name + "_Q"]])
     return out
+
+
+def init_failure(unp, params):
+    """Sets `params`, enters and leaves Initialization Mode, which must fail: returns the status
+    and the logged text."""
+    log = LogSink()
+    f = unp.slave("bad")
+    # an FMU with a Clock needs Event Mode in Co-Simulation
+    f.instantiate(logMessage=log, eventModeUsed=any(v.type == "Clock" for v in unp.md.modelVariables))
+    try:
+        set_params(f, unp, params)
+        f.enterInitializationMode()
+        try:
+            f.exitInitializationMode()
+        except FMICallException as e:
+            return e.status, log.text()
+        raise AssertionError(f"{unp.name}: {params} initialised")
+    finally:
+        f.freeInstance()

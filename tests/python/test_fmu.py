@@ -10,7 +10,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 import slycot_pipeline as sp
-from fmu_helpers import PRESET, LogSink, Unpacked, fmu_path, ofdm_signal, record_cs, reference, run_cs, set_params
+from fmu_helpers import PRESET, LogSink, Unpacked, fmu_path, init_failure, ofdm_signal, record_cs, reference, run_cs, set_params
 
 NAMES = ["RelayStation", "RelayStationClocked", "Canceller", "RelayPlant"]
 DT = 0.25
@@ -20,6 +20,8 @@ CS_TOL = 1e-10
 # the canceller the exact reference models (Q = I); the designed one is checked against the FMU's
 # own other modes and halves below
 IDEAL = dict(canceller=2)
+# the serialized FMU state of RelayStation with the designed canceller (fmu-src/README.md)
+STATE_BYTES = 3124
 
 
 def close(a, b, tol=CS_TOL):
@@ -191,7 +193,7 @@ def test_clocked_me_master_matches(units, ofdm):
     f = unp.model("me")
     f.instantiate()
     set_params(f, unp, IDEAL)
-    nx = 6
+    nx = len(unp.md.derivatives)
     x = (ctypes.c_double * nx)()
     dx = (ctypes.c_double * nx)()
     try:
@@ -236,7 +238,8 @@ def test_clocked_me_master_matches(units, ofdm):
 
 def fmu_gamma(unp, **params):
     f = unp.slave("g")
-    f.instantiate()
+    # an FMU with a Clock needs Event Mode in Co-Simulation
+    f.instantiate(eventModeUsed=any(v.type == "Clock" for v in unp.md.modelVariables))
     try:
         set_params(f, unp, params)
         f.enterInitializationMode()
@@ -338,7 +341,14 @@ def test_designed_canceller_me_follows_cs(units, ofdm):
     assert np.max(np.abs(u - cs["u"])) < 1e-8 * max(1.0, np.max(np.abs(cs["u"])))
 
 
-def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
+# extra loop-back paths of the true channel (the path slots, tests/python/test_fmu_paths.py)
+SLOTS = dict(path2_r=2e-4, path2_L=2.5, path2_phase_deg=30.0, path3_r=1e-4, path3_L=3.0, path3_phase_deg=-45.0)
+
+
+@pytest.mark.parametrize("plant", [dict(), SLOTS], ids=["single-path", "path-slots"])
+def test_canceller_and_plant_reproduce_relay_station(units, ofdm, plant):
+    """Canceller + RelayPlant (the true channel, with or without the extra path slots; the
+    canceller designs for the nominal one) is RelayStation with the same channel."""
     t, v = ofdm
     v = v[:400]
     c, p = units["Canceller"], units["RelayPlant"]
@@ -347,6 +357,7 @@ def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
     fp.instantiate()
     out = np.zeros((len(v), 2))
     try:
+        set_params(fp, p, plant)
         for f in (fc, fp):
             f.enterInitializationMode(startTime=0.0)
             f.exitInitializationMode()
@@ -361,7 +372,7 @@ def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
     finally:
         fc.freeInstance()
         fp.freeInstance()
-    whole = run_cs(units["RelayStation"], v, DT)
+    whole = run_cs(units["RelayStation"], v, DT, plant)
     # the same computations in the same order: measured 0
     assert np.max(np.abs(out - whole["u"])) < 1e-14
 
@@ -379,8 +390,8 @@ def test_fmu_state_round_trips_are_exact(units, ofdm):
         record_cs(f, unp, v[:40], DT, ["u"])
         s = f.getFMUState()
         blob = f.serializeFMUState(s)
-        # fmu-src/README.md: the serialized state of RelayStation (designed canceller) is 2500 bytes
-        assert len(blob) == 2500
+        # fmu-src/README.md: the serialized state of RelayStation (designed canceller) is STATE_BYTES
+        assert len(blob) == STATE_BYTES
         cont = record_cs(f, unp, v[40:120], DT, ["u", "y", "ud"], k0=40)
         # back to the snapshot in the same instance
         f.setFMUState(s)
@@ -449,19 +460,9 @@ def test_instances_do_not_interfere(units, ofdm):
 )
 def test_bad_parameter_gives_error_and_log(units, params, name, needle):
     unp = units["RelayStation"]
-    log = LogSink()
-    f = unp.slave("bad")
-    f.instantiate(logMessage=log)
-    try:
-        set_params(f, unp, params)
-        f.enterInitializationMode()
-        with pytest.raises(FMICallException) as e:
-            f.exitInitializationMode()
-        assert e.value.status == 3
-        text = log.text()
-        assert f"`{name}`" in text and needle in text, text
-    finally:
-        f.freeInstance()
+    status, text = init_failure(unp, params)
+    assert status == 3
+    assert f"`{name}`" in text and needle in text, text
     # the process survives and a good instance still works
     ok = run_cs(unp, np.ones((8, 2)), DT)
     assert np.all(np.isfinite(ok["u"]))
@@ -555,7 +556,7 @@ def _me_cvode_fmusim_style(unp, v, params, restart_on_flag=True):
         flags = [changed]
         f.enterContinuousTimeMode()
         inp = _HeldInput(f, vin, v, DT)
-        solver = CVodeSolver(nx=6, nz=0, get_x=f.getContinuousStates, set_x=f.setContinuousStates, get_dx=f.getContinuousStateDerivatives, get_z=f.getEventIndicators,
+        solver = CVodeSolver(nx=len(unp.md.derivatives), nz=0, get_x=f.getContinuousStates, set_x=f.setContinuousStates, get_dx=f.getContinuousStateDerivatives, get_z=f.getEventIndicators,
                              get_nominals=f.getNominalsOfContinuousStates, set_time=f.setTime, input=inp, startTime=0.0, relativeTolerance=1e-9)
         u = []
         t = 0.0

@@ -224,21 +224,24 @@ def test_directional_derivatives_match_finite_differences(interface):
     vr = u.vr
     outs = [vr[n] for n in ("u_I", "u_Q", "y_I", "y_Q", "z_I", "z_Q", "ud_I", "ud_Q")]
     ins = [vr["v_I"], vr["v_Q"]]
-    states = [vr[n] for n in ("x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q")]
+    state_names = ("x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q", "x_Pd2_I", "x_Pd2_Q", "x_Pd3_I", "x_Pd3_Q")
+    states = [vr[n] for n in state_names]
+    nx = len(states)
     f = u.model() if interface == "me" else u.slave()
     try:
-        f.setReal([vr["f"], vr["L"], vr["T_F"]], [0.3, 1.25, 0.05])
+        # a dynamic F, a carrier rotation and the extra path slots with gains
+        f.setReal([vr[n] for n in ("f", "L", "T_F", "path2_r", "path2_phase_deg", "path3_r")], [0.3, 1.25, 0.05, 2e-4, 30.0, 1e-4])
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
         f.exitInitializationMode()
         if interface == "me":
             f.newDiscreteStates()
             f.enterContinuousTimeMode()
-            x0 = np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.7])
-            f.setContinuousStates((ctypes.c_double * 6)(*x0), 6)
+            x0 = np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.7, 0.2, -0.6, 0.35, 0.15])
+            f.setContinuousStates((ctypes.c_double * nx)(*x0), nx)
             f.setTime(0.6)
             knowns = ins + states
-            unknowns = outs + [vr["der(%s)" % f_] for f_ in ("x_F_I", "x_F_Q", "x_P_I", "x_P_Q", "x_Pd_I", "x_Pd_Q")]
+            unknowns = outs + [vr["der(%s)" % f_] for f_ in state_names]
         else:
             for k in range(7):
                 f.setReal(ins, [np.sin(0.37 * k), np.cos(0.11 * k) - 0.5])
@@ -251,7 +254,7 @@ def test_directional_derivatives_match_finite_differences(interface):
             f.setReal(ins, [b + dx.get(r, 0.0) for b, r in zip(base_in, ins)])
             if interface == "me":
                 x = x0 + np.array([dx.get(r, 0.0) for r in states])
-                f.setContinuousStates((ctypes.c_double * 6)(*x), 6)
+                f.setContinuousStates((ctypes.c_double * nx)(*x), nx)
             return np.array(f.getReal(unknowns))
 
         h = 0.5

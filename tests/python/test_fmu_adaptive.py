@@ -224,6 +224,8 @@ ADAPTIVE_STATE_BYTES = 6828
         (dict(channel_gain_scale=float("nan")), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_gain_scale=-0.5), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_phase_deg=float("inf")), "channel_phase_deg", "finite"),
+        (dict(path2_r=-0.5), "path2_r", "[0, 1e6]"),
+        (dict(path3_phase_deg=float("nan")), "path3_phase_deg", "finite"),
     ],
 )
 def test_bad_drift_mid_run_gives_error_and_log(station, params, name, needle):
@@ -246,7 +248,8 @@ def test_bad_drift_mid_run_gives_error_and_log(station, params, name, needle):
 
 def test_canceller_and_plant_fmus_reproduce_the_adaptive_station(station):
     """Canceller (canceller = adaptive) + RelayPlant (the drift at each communication point,
-    dt = h) wired by the master give RelayStation's adaptive run through the same drift."""
+    dt = h) wired by the master give RelayStation's adaptive run through the same drift, and
+    the Canceller FMU's channel-estimate outputs are RelayStation's."""
     c, p = Unpacked("Canceller"), Unpacked("RelayPlant")
     n = 33_000  # through the whitener calibration and the gain ramp
     rng = np.random.default_rng(4)
@@ -256,6 +259,7 @@ def test_canceller_and_plant_fmus_reproduce_the_adaptive_station(station):
     fc.instantiate()
     fp.instantiate()
     out = np.zeros((n, 2))
+    est = np.zeros((n, len(CHAT)))
     vch = [p.vr["channel_gain_scale"], p.vr["channel_phase_deg"]]
     try:
         set_params(fc, c, dict(canceller=ADAPTIVE))
@@ -267,6 +271,7 @@ def test_canceller_and_plant_fmus_reproduce_the_adaptive_station(station):
             fp.setFloat64([p.vr["v_I"], p.vr["v_Q"]], list(v[k]))
             fc.setFloat64([c.vr["y_I"], c.vr["y_Q"]], fp.getFloat64([p.vr["y_I"], p.vr["y_Q"]]))
             out[k] = fc.getFloat64([c.vr["ud_I"], c.vr["ud_Q"]])
+            est[k] = fc.getFloat64([c.vr[o] for o in CHAT])
             fp.setFloat64([p.vr["ud_I"], p.vr["ud_Q"]], list(out[k]))
             fc.doStep(currentCommunicationPoint=float(k), communicationStepSize=1.0)
             fp.doStep(currentCommunicationPoint=float(k), communicationStepSize=1.0)
@@ -275,10 +280,90 @@ def test_canceller_and_plant_fmus_reproduce_the_adaptive_station(station):
         fp.freeInstance()
         c.cleanup()
         p.cleanup()
-    whole = run_station(station, v, scale, phase, dict(canceller=ADAPTIVE), outputs=("ud_I", "ud_Q"))
-    err = np.max(np.abs(out - whole)) / np.max(np.abs(whole))
+    whole = run_station(station, v, scale, phase, dict(canceller=ADAPTIVE), outputs=("ud_I", "ud_Q") + CHAT)
+    err = np.max(np.abs(out - whole[:, :2])) / np.max(np.abs(whole[:, :2]))
     print(f"Canceller + RelayPlant vs RelayStation (adaptive, drift): {err:.3e}")
     assert err <= 1e-12, err
+    # the Canceller FMU's estimate outputs are RelayStation's (issue 8 item 7)
+    err_est = np.max(np.abs(est - whole[:, 2:])) / np.max(np.abs(whole[:, 2:]))
+    print(f"its channel estimate vs RelayStation's: {err_est:.3e}")
+    assert err_est <= 1e-12, err_est
+    assert np.max(np.abs(est[:, 0])) > 1.0 and np.ptp(est[:, 8]) > 0.5  # the tap estimate and the gain ramp
+
+
+CHAT = ("chat_re_1", "chat_im_1", "chat_re_2", "chat_im_2", "chat_re_3", "chat_im_3", "chat_re_4", "chat_im_4", "canceller_gain", "guard_events")
+
+
+def run_clocked(unp, v, scale, phase, params, outputs):
+    """RelayStationClocked at dt = h through the clock protocol: at each tick (Event Mode) the
+    master sets the channel and v, activates `sample`, reads the outputs (the sample being
+    taken, the estimate after the last one), updates and steps."""
+    f = unp.slave("clocked")
+    f.instantiate(eventModeUsed=True)
+    vr = unp.vr
+    vr_ch = [vr["channel_gain_scale"], vr["channel_phase_deg"]]
+    out = np.zeros((len(v), len(outputs)))
+    try:
+        set_params(f, unp, params)
+        f.setFloat64(vr_ch, [scale[0], phase[0]])
+        f.enterInitializationMode()
+        f.exitInitializationMode()  # -> Event Mode
+        for n in range(len(v)):
+            if n > 0:
+                f.enterEventMode()
+            f.setFloat64(vr_ch, [scale[n], phase[n]])
+            f.setFloat64([vr["v_I"], vr["v_Q"]], list(v[n]))
+            f.setClock([vr["sample"]], [True])
+            out[n] = f.getFloat64([vr[o] for o in outputs])
+            f.updateDiscreteStates()
+            f.enterStepMode()
+            f.doStep(currentCommunicationPoint=float(n), communicationStepSize=1.0)
+        f.terminate()
+    finally:
+        f.freeInstance()
+    return out
+
+
+def test_clocked_station_runs_the_adaptive_and_robust_cancellers_through_a_drift(station):
+    """RelayStationClocked has RelayStation's cancellers, drift parameters and estimate outputs
+    (the same model code): sampled by its Clock, with the channel set at each tick, it gives
+    RelayStation's adaptive run (u_d, u and the estimate) to rounding (measured 0), through the
+    whitener calibration into the gain ramp; canceller = robust gives the same gamma."""
+    clocked = Unpacked("RelayStationClocked")
+    try:
+        n = 12_000
+        rng = np.random.default_rng(8)
+        v = rng.normal(size=(n, 2)) / np.sqrt(2.0)
+        scale, phase = drift(n, t0=3.0e5)
+        outs = ("ud_I", "ud_Q", "u_I", "u_Q") + CHAT
+        got = run_clocked(clocked, v, scale, phase, dict(canceller=ADAPTIVE), outs)
+        ref = run_station(station, v, scale, phase, dict(canceller=ADAPTIVE), outputs=outs)
+        err = np.max(np.abs(got - ref), axis=0) / np.maximum(1e-300, np.max(np.abs(ref), axis=0))
+        print("RelayStationClocked vs RelayStation (adaptive, drift), per output:", err)
+        assert np.all(err <= 1e-12), dict(zip(outs, err))
+        # the estimate moved: the test sees it
+        assert np.max(np.abs(np.diff(got[:, 4]))) > 0 and np.max(np.abs(got[:, 4])) > 1.0
+        # the drift acts at the tick it is set for: one period late is far off
+        late = run_clocked(clocked, v[:2000], np.r_[scale[0], scale[:1999]], np.r_[phase[0], phase[:1999]], dict(canceller=IDEAL), ("ud_I",))
+        now = run_clocked(clocked, v[:2000], scale[:2000], phase[:2000], dict(canceller=IDEAL), ("ud_I",))
+        same = run_station(station, v[:2000], scale[:2000], phase[:2000], dict(canceller=IDEAL), outputs=("ud_I",))
+        assert np.array_equal(now, same)
+        assert np.max(np.abs(late - now)) > 1e-6
+        for margin in (0.1, 0.05):
+            g = {}
+            for name, unp in (("clocked", clocked), ("station", station)):
+                f = unp.slave("robust")
+                f.instantiate(eventModeUsed=name == "clocked")
+                try:
+                    set_params(f, unp, dict(canceller=ROBUST, robust_margin=margin))
+                    f.enterInitializationMode()
+                    f.exitInitializationMode()
+                    g[name] = f.getFloat64([unp.vr["gamma"]])[0]
+                finally:
+                    f.freeInstance()
+            assert g["clocked"] == g["station"], (margin, g)
+    finally:
+        clocked.cleanup()
 
 
 def test_simulate_channel_and_drift_arguments_are_checked():
