@@ -315,8 +315,8 @@ def test_exact_method_gamma_is_the_librarys_optimum(units, name, pulse, w):
 def test_exact_method_canceller_matches_an_independent_simulation_of_the_exported_q(units, ofdm, params):
     """RelayStation with method = exact against fmu_helpers.reference running the Youla parameter
     Q that `sdrelay design --method exact` exports, in internal-model form with the reference's
-    own analog loop and sampled G22 (as for the FSFH canceller above). Measured: 2.4e-13 (preset)
-    and 1.2e-13 relative to the signal; the FSFH canceller's Q differs from it by 1e-2."""
+    own analog loop and sampled G22 (as for the FSFH canceller above). Measured: 8.3e-13 (preset)
+    and 2.3e-13 relative to the signal; the FSFH canceller's loop is more than 1e-4 off."""
     t, v = ofdm
     v = v[:320]
     q = cli_design("square", "exact")["internal_model"]["q"]

@@ -60,8 +60,9 @@ def test_default_slots_are_the_single_path(units, ofdm):
 @pytest.mark.parametrize("paths", [PATHS, [(2e-4, 1.0, 30.0), (1e-4, 2.5, -45.0)]], ids=["distinct", "path2-at-L"])
 def test_relay_station_with_paths_matches_an_independent_multipath_simulation(units, ofdm, q, paths):
     """The designed canceller (nominal design) through a three-path channel: u, y, z, ud against
-    the reference to 1e-11 relative (measured 3e-13); path 2 at the main path's delay shares its
-    copy of P (x_Pd2 inert). The paths move the output by far more than the tolerance."""
+    the reference to 1e-11 relative; path 2 at the main path's delay shares its
+    copy of P (x_Pd2 inert). Measured 1.1e-12 relative (both cases); the paths move u by 0.57
+    and 0.52 against the single path."""
     got = run_cs(units["RelayStation"], ofdm, DT, slot_params(paths))
     ref = reference(ofdm, DT, q=q, paths=paths)
     for k, r in (("u", "u"), ("y", "y"), ("z", "z"), ("ud", "ud_read")):
@@ -73,7 +74,7 @@ def test_relay_station_with_paths_matches_an_independent_multipath_simulation(un
 def test_tunable_paths_act_from_the_next_sampling_instant(units, ofdm, q):
     """A master drives path 2's gain and phase (a ramp in and a turning reflection) and path 3's
     gain, setting them at each sampling instant's communication point; the reference holds each
-    period's values from that instant (measured 3e-13 relative)."""
+    period's values from that instant (measured 9.4e-13 relative; one period late: off by 13)."""
     unp = units["RelayStation"]
     n = len(ofdm) // 4
     r2 = 3e-4 * np.minimum(1.0, np.arange(n) / 40.0)
@@ -100,9 +101,11 @@ def test_tunable_paths_act_from_the_next_sampling_instant(units, ofdm, q):
         f.freeInstance()
     ref = reference(ofdm, DT, q=q, paths=paths)
     for k, r in (("u", "u"), ("y", "y"), ("ud", "ud_read")):
+        print(f"tunable paths, {k}: {np.max(np.abs(out[k] - ref[r])) / max(1.0, np.max(np.abs(ref[r]))):.2e}")
         assert close(out[k], ref[r], 1e-11), (k, np.max(np.abs(out[k] - ref[r])))
     # one period late is far off: the test sees the timing
     late = reference(ofdm, DT, q=q, paths=[(np.r_[0.0, r2[:-1]], 2.5, np.r_[0.0, off2[:-1]]), (np.r_[0.0, r3[:-1]], 3.0, 0.0)])
+    print(f"one period late: {np.max(np.abs(out['y'] - late['y'])):.2e}")
     assert not close(out["y"], late["y"], 1e-6)
 
 
@@ -128,7 +131,7 @@ def test_model_exchange_with_paths_follows_co_simulation(units, ofdm):
 
 
 def test_clocked_station_with_paths_matches_the_reference(units, ofdm, q):
-    """RelayStationClocked, sampled by its Clock, with the same slots (measured 3e-13)."""
+    """RelayStationClocked, sampled by its Clock, with the same slots (measured 8.2e-13)."""
     from test_fmu import run_clocked_cs
 
     got = run_clocked_cs(units["RelayStationClocked"], ofdm[:200], DT, slot_params(PATHS))
