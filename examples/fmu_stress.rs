@@ -156,9 +156,9 @@ unsafe fn bench() {
     // the same exact simulation without the FMI layer: the library's event-driven loop the FMU runs
     use sdrelay::fmu::models::synth::*;
     let mut store = sdrelay::fmu::fmi3::store::Store::new(&rs::SPEC);
-    let lp = read_params(&store, &sdrelay::fmu::models::relay_station::VRS.params).unwrap();
+    let lp = read_params(&store).unwrap();
     let syn = synthesize(&lp).unwrap();
-    let mut l = sdrelay::sim::events::EventLoop::new(&lp.p, Some(syn.canceller), 0.0, false).unwrap();
+    let mut l = sdrelay::sim::events::EventLoop::new(&lp.truth(), Some(syn.canceller), 0.0, false).unwrap();
     let t1 = Instant::now();
     let mut acc2 = 0.0;
     for (k, v) in sig.iter().enumerate() {

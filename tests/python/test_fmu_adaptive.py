@@ -215,7 +215,7 @@ def test_adaptive_state_round_trip_is_exact(station):
     assert len(snap["blob"]) == ADAPTIVE_STATE_BYTES
 
 
-ADAPTIVE_STATE_BYTES = 6828
+ADAPTIVE_STATE_BYTES = 7452
 
 
 @pytest.mark.parametrize(
@@ -343,12 +343,16 @@ def test_clocked_station_runs_the_adaptive_and_robust_cancellers_through_a_drift
         assert np.all(err <= 1e-12), dict(zip(outs, err))
         # the estimate moved: the test sees it
         assert np.max(np.abs(np.diff(got[:, 4]))) > 0 and np.max(np.abs(got[:, 4])) > 1.0
-        # the drift acts at the tick it is set for: one period late is far off
-        late = run_clocked(clocked, v[:2000], np.r_[scale[0], scale[:1999]], np.r_[phase[0], phase[:1999]], dict(canceller=IDEAL), ("ud_I",))
-        now = run_clocked(clocked, v[:2000], scale[:2000], phase[:2000], dict(canceller=IDEAL), ("ud_I",))
-        same = run_station(station, v[:2000], scale[:2000], phase[:2000], dict(canceller=IDEAL), outputs=("ud_I",))
+        # the drift acts at the tick it is set for, as in RelayStation (canceller = ideal, a
+        # channel error small enough for its loop, as in the drift-timing test above); one
+        # period late is far off
+        m = 400
+        sc, ph = 1.0 + 0.0005 * rng.normal(size=m), 0.02 * rng.normal(size=m)
+        now = run_clocked(clocked, v[:m], sc, ph, dict(canceller=IDEAL), ("ud_I",))
+        same = run_station(station, v[:m], sc, ph, dict(canceller=IDEAL), outputs=("ud_I",))
+        late = run_clocked(clocked, v[:m], np.r_[sc[0], sc[:-1]], np.r_[ph[0], ph[:-1]], dict(canceller=IDEAL), ("ud_I",))
         assert np.array_equal(now, same)
-        assert np.max(np.abs(late - now)) > 1e-6
+        assert np.max(np.abs(late - now)) > 1e-3 * np.max(np.abs(now))
         for margin in (0.1, 0.05):
             g = {}
             for name, unp in (("clocked", clocked), ("station", station)):

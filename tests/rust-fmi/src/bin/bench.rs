@@ -6,7 +6,6 @@
 
 use fmi::fmi3::{Common, GetSet};
 use sdrelay::fmu::fmi3::store::Store;
-use sdrelay::fmu::models::relay_station::VRS;
 use sdrelay::fmu::models::specs::relay_station as rs;
 use sdrelay::fmu::models::synth::{read_params, synthesize};
 use sdrelay::sim::events::EventLoop;
@@ -34,9 +33,9 @@ fn main() {
     drop(f);
 
     let store = Store::new(&rs::SPEC);
-    let lp = read_params(&store, &VRS.params).unwrap();
+    let lp = read_params(&store).unwrap();
     let syn = synthesize(&lp).unwrap();
-    let mut l = EventLoop::new(&lp.p, Some(syn.canceller), 0.0, false).unwrap();
+    let mut l = EventLoop::new(&lp.truth(), Some(syn.canceller), 0.0, false).unwrap();
     let mut u_eng = Vec::with_capacity(steps);
     let t1 = Instant::now();
     for (k, vk) in v.iter().enumerate() {
