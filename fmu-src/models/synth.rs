@@ -13,7 +13,8 @@
 //! --method exact`, no lifting approximation) instead of FSFH; gamma is then its verified
 //! sampled-data norm bound.
 //! Every canceller is designed for the nominal channel (r, L, f at a2); the channel's drift
-//! (`channel_gain_scale`, `channel_phase_deg`) changes the true channel only.
+//! (`channel_gain_scale`, `channel_phase_deg`) and the extra path slots (`path2_*`, `path3_*`:
+//! [`LoopParams::truth`], [`Channel`]) change the true channel only.
 //! Designs are cached per process by the bits of their parameters: instances with the same
 //! parameters share one synthesis.
 
