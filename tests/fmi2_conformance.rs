@@ -11,6 +11,9 @@
 use sdrelay::fmu::fmi2::api::*;
 use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp, relay_station as rs};
 use sdrelay::fmu::models::station::NX;
+
+#[path = "support/derivative_cases.rs"]
+mod derivative_cases;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
@@ -719,15 +722,7 @@ fn co_simulation_is_the_fmi3_result_bit_for_bit() {
 fn directional_derivatives_match_finite_differences_and_the_model_structure() {
     use sdrelay::fmu::fmi3::spec::{Causality, Ty};
     use std::collections::BTreeMap;
-    // the last two with the extra path slots' gains (path 2 turned by 30 degrees, path 3 at
-    // 2.25 h), F static and dynamic
-    let configs: [&[(u32, f64)]; 5] = [
-        &[],
-        &[(rs::F, 0.3), (rs::L, 1.25)],
-        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)],
-        &[(rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
-        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
-    ];
+    let configs = derivative_cases::CASES;
     let mut checked = 0;
     for spec in [&rs::SPEC, &ca::SPEC, &rp::SPEC] {
         let mut knowns: Vec<u32> = spec.variables.iter().filter(|v| v.causality == Causality::Input && v.ty == Ty::Float64).map(|v| v.vr).collect();

@@ -11,6 +11,9 @@
 use sdrelay::fmu::fmi3::api::*;
 use sdrelay::fmu::models::specs::{relay_station as rs, relay_station_clocked as rc};
 use sdrelay::fmu::models::station::NX;
+
+#[path = "support/derivative_cases.rs"]
+mod derivative_cases;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
@@ -1223,16 +1226,7 @@ fn fd_jacobian(i: &Inst, unknowns: &[u32], knowns: &[u32], states: &[u32], prepa
 fn directional_derivatives_are_exact_and_match_the_model_structure() {
     use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp};
     use std::collections::BTreeMap;
-    // F static and dynamic; A_L = I and a rotation by 135 degrees (f L = 0.375);
-    // and the extra path slots with gains (path 2 turned by 30 degrees, path 3 at 2.25 h), F
-    // static and dynamic
-    let configs: [&[(u32, f64)]; 5] = [
-        &[],
-        &[(rs::F, 0.3), (rs::L, 1.25)],
-        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::L, 1.25), (rs::A2, 500.0)],
-        &[(rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
-        &[(rs::T_F, 0.05), (rs::F, 0.3), (rs::PATH2_R, 2e-4), (rs::PATH2_PHASE_DEG, 30.0), (rs::PATH3_R, 1e-4), (rs::PATH3_L, 2.25)],
-    ];
+    let configs = derivative_cases::CASES;
     let mut checked = 0;
     for spec in [&rs::SPEC, &rc::SPEC, &ca::SPEC, &rp::SPEC] {
         let (knowns, unknowns) = knowns_unknowns(spec);
