@@ -31,6 +31,10 @@
       <Item name="adaptive" value="3" description="the library's adaptive canceller (sdrelay::adaptive): the designed Q with the internal model estimated online by whitened RLS (4 complex taps; whitener fitted during a start-up at -100 dB relay gain over 1e4 h, gain ramp over 2e4 h, guard), starting from the nominal single path; gamma is the designed Q's"/>
       <Item name="robust" value="4" description="the robust fixed canceller (sdrelay::robust, --robust D): stable for every relative loop-back channel error of modulus up to robust_margin; gamma is its verified bound"/>
     </EnumerationType>
+    <EnumerationType name="DesignMethod">
+      <Item name="fsfh" value="1" description="the paper's design: FSFH lifting with N fast steps a period, discrete H-infinity synthesis on the lifted plant (sdrelay design --method fsfh)"/>
+      <Item name="exact" value="2" description="the optimal sampled-data canceller without lifting approximation: gamma iteration on the exact gamma-equivalent discrete plant, every level verified by the exact sampled-data norm (sdrelay design --method exact; N then only sets the grid of the loop-back delay)"/>
+    </EnumerationType>
   </TypeDefinitions>
 
   <LogCategories>
@@ -51,6 +55,16 @@
 
     <Float64 name="ud_I" valueReference="16" causality="output" variability="discrete" description="held canceller output u_d (connect RelayPlant.ud_I); at a communication point t = n h it is u_d[n], computed from the y set at that point, in-phase"/>
     <Float64 name="ud_Q" valueReference="17" causality="output" variability="discrete" description="held canceller output u_d, quadrature"/>
+    <Float64 name="chat_re_1" valueReference="40" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 0 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_1" valueReference="44" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 0"/>
+    <Float64 name="chat_re_2" valueReference="41" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 1 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_2" valueReference="45" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 1"/>
+    <Float64 name="chat_re_3" valueReference="42" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 2 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_3" valueReference="46" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 2"/>
+    <Float64 name="chat_re_4" valueReference="43" causality="output" variability="discrete" description="canceller = adaptive: real part of the estimated loop-back tap at lag chat_first_lag + 3 (y_d = v_d + sum_k c_k u_d[n - k]), after the last sample; 0 for the other cancellers"/>
+    <Float64 name="chat_im_4" valueReference="47" causality="output" variability="discrete" description="imaginary part of the estimated tap at lag chat_first_lag + 3"/>
+    <Float64 name="canceller_gain" valueReference="48" causality="output" variability="discrete" description="canceller = adaptive: the relay gain g of the start-up ramp and the guard (1 at full gain), after the last sample; 1 for the other cancellers"/>
+    <Float64 name="guard_events" valueReference="49" causality="output" variability="discrete" description="canceller = adaptive: how often the guard backed the gain off so far; 0 for the other cancellers"/>
 
     <Float64 name="h" valueReference="100" causality="parameter" variability="fixed" start="1" declaredType="Time" description="sampling period; finite, &gt; 0"/>
     <Float64 name="a1" valueReference="101" causality="parameter" variability="fixed" start="1" description="low-noise amplifier gain; finite, &gt;= 0"/>
@@ -65,9 +79,11 @@
     <Float64 name="eps" valueReference="110" causality="parameter" variability="fixed" start="0.0001" description="measurement-noise regularisation of the singular design problem; 0 &lt; eps &lt;= 1"/>
     <Enumeration name="canceller" valueReference="111" declaredType="CancellerKind" causality="parameter" variability="fixed" start="1" description="which canceller to run: 1 = hinf (designed), 2 = ideal (Q = I), 3 = adaptive, 4 = robust; every one is designed for the nominal channel (a2, r, L, f)"/>
     <Float64 name="robust_margin" valueReference="112" causality="parameter" variability="fixed" start="0.1" description="canceller = robust: the relative loop-back channel error (complex, gain and phase together) the design keeps stable; 0 &lt; robust_margin &lt; 1"/>
+    <Enumeration name="method" valueReference="130" declaredType="DesignMethod" causality="parameter" variability="fixed" start="1" description="how the canceller's Q is synthesised (canceller = hinf, adaptive): 1 = fsfh (the paper's FSFH lifting at N), 2 = exact (the optimal sampled-data canceller, no lifting approximation); the choice of sdrelay design --method. exact is refused with canceller = robust (an FSFH design); ignored by canceller = ideal"/>
 
-    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop (NaN for canceller = ideal)"/>
+    <Float64 name="gamma" valueReference="120" causality="calculatedParameter" variability="fixed" description="verified L2-induced norm bound of the designed closed loop: method = fsfh the FSFH (lifted) bound, method = exact the exact sampled-data norm bound (NaN for canceller = ideal)"/>
     <Int32 name="canceller_order" valueReference="121" causality="calculatedParameter" variability="fixed" description="number of states of the canceller that the FMU runs"/>
+    <Int32 name="chat_first_lag" valueReference="122" causality="calculatedParameter" variability="fixed" description="canceller = adaptive: the lag of chat_*_1 (the first non-zero lag of the nominal sampled loop-back); 0 for the other cancellers"/>
 
     <Float64 name="delay" valueReference="170" causality="parameter" variability="fixed" start="0" declaredType="Time" description="computational delay d: the sample taken at t0 + n h is output from t0 + n h + d on, and the internal model is designed for it (the relay output is then the undelayed one delayed by d). 0: u_d[n] at the sampling instant itself, from the y set there (direct feedthrough). d = the communication step, or h, makes Canceller + RelayPlant exact under Jacobi masters (every step dt that divides d and h); 0 &lt;= d &lt;= h, a whole multiple of h/N"/>
   </ModelVariables>
@@ -75,9 +91,30 @@
   <ModelStructure>
     <Output valueReference="16" dependencies="1 2" dependenciesKind="discrete discrete"/>
     <Output valueReference="17" dependencies="1 2" dependenciesKind="discrete discrete"/>
+    <Output valueReference="40" dependencies="" dependenciesKind=""/>
+    <Output valueReference="41" dependencies="" dependenciesKind=""/>
+    <Output valueReference="42" dependencies="" dependenciesKind=""/>
+    <Output valueReference="43" dependencies="" dependenciesKind=""/>
+    <Output valueReference="44" dependencies="" dependenciesKind=""/>
+    <Output valueReference="45" dependencies="" dependenciesKind=""/>
+    <Output valueReference="46" dependencies="" dependenciesKind=""/>
+    <Output valueReference="47" dependencies="" dependenciesKind=""/>
+    <Output valueReference="48" dependencies="" dependenciesKind=""/>
+    <Output valueReference="49" dependencies="" dependenciesKind=""/>
     <InitialUnknown valueReference="16"/>
     <InitialUnknown valueReference="17"/>
     <InitialUnknown valueReference="120"/>
     <InitialUnknown valueReference="121"/>
+    <InitialUnknown valueReference="40"/>
+    <InitialUnknown valueReference="41"/>
+    <InitialUnknown valueReference="42"/>
+    <InitialUnknown valueReference="43"/>
+    <InitialUnknown valueReference="44"/>
+    <InitialUnknown valueReference="45"/>
+    <InitialUnknown valueReference="46"/>
+    <InitialUnknown valueReference="47"/>
+    <InitialUnknown valueReference="48"/>
+    <InitialUnknown valueReference="49"/>
+    <InitialUnknown valueReference="122"/>
   </ModelStructure>
 </fmiModelDescription>

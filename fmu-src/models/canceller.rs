@@ -8,33 +8,18 @@
 
 use super::specs::canceller as md;
 use super::state::{load_ctrl, save_ctrl};
-use super::station::check_inputs;
-use super::synth::{read_params, synthesize, ParamVrs};
+use super::station::{check_inputs, EstimateVrs};
+use super::synth::{read_params, synthesize};
 use crate::fmu::fmi3::codec::{CodecResult, Reader, Writer};
 use crate::fmu::fmi3::model::{Model, ModelResult};
 use crate::fmu::fmi3::store::Store;
 use crate::sim::closed::{runtime, Canceller, SampledCanceller};
 use crate::sim::events::{event_tolerance, OVERFLOW_LIMIT};
 
-static PARAMS: ParamVrs = ParamVrs {
-    h: Some(md::H),
-    a1: md::A1,
-    a2: md::A2,
-    r: md::R,
-    l: md::L,
-    f: md::F,
-    t_p: md::T_P,
-    t_f: md::T_F,
-    w: Some(md::W),
-    n: Some(md::N),
-    eps: Some(md::EPS),
-    kind: Some(md::CANCELLER),
-    robust_margin: Some(md::ROBUST_MARGIN),
-    channel: None,
-};
-
 #[derive(Clone, Default)]
 pub struct CancellerModel {
+    /// the channel-estimate outputs (None: the model description has none)
+    estimate: Option<EstimateVrs>,
     /// the canceller as designed and its runtime form
     k: Option<(Canceller, Box<dyn SampledCanceller>)>,
     h: f64,
@@ -87,19 +72,22 @@ impl CancellerModel {
 }
 
 pub fn create() -> Box<dyn Model> {
-    Box::new(CancellerModel::default())
+    Box::new(CancellerModel { estimate: EstimateVrs::of(&md::SPEC), ..Default::default() })
 }
 
 impl Model for CancellerModel {
     fn initialize(&mut self, s: &mut Store, t0: f64) -> ModelResult<()> {
-        let mut lp = read_params(s, &PARAMS).map_err(|e| e.to_string())?;
+        let mut lp = read_params(s).map_err(|e| e.to_string())?;
         let delay = s.get(md::DELAY);
         lp.p = lp.p.with_computational_delay(delay, lp.n).map_err(|e| e.to_string())?;
         let syn = synthesize(&lp).map_err(|e| e.to_string())?;
         let k = runtime(&syn.canceller).map_err(|e| e.to_string())?.ok_or("the canceller FMU needs a canceller")?;
         s.set(md::GAMMA, syn.gamma);
         s.set(md::CANCELLER_ORDER, k.order() as f64);
-        *self = CancellerModel { k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2], delay, pending: None };
+        if let Some(e) = &self.estimate {
+            e.set_first_lag(s, Some(k.as_ref()));
+        }
+        *self = CancellerModel { estimate: self.estimate, k: Some((syn.canceller, k)), h: lp.p.h, t0, k_next: 0, ud: [0.0; 2], delay, pending: None };
         Ok(())
     }
 
@@ -110,6 +98,9 @@ impl Model for CancellerModel {
             _ => self.ud,
         };
         s.set2(md::UD_I, md::UD_Q, ud);
+        if let Some(e) = &self.estimate {
+            e.show(s, self.k.as_ref().map(|(_, k)| k.as_ref()));
+        }
     }
 
     fn do_step(&mut self, s: &mut Store, t: f64, dt: f64) -> ModelResult<()> {
@@ -142,11 +133,12 @@ impl Model for CancellerModel {
             _ => [[0.0; 2]; 2],
         };
         for (o, u) in out.iter_mut().zip(unknowns) {
-            let i = [md::UD_I, md::UD_Q]
-                .iter()
-                .position(|x| x == u)
-                .ok_or_else(|| format!("value reference {u} is not an unknown of the derivatives"))?;
-            *o = d[i][0] * dy[0] + d[i][1] * dy[1];
+            *o = match [md::UD_I, md::UD_Q].iter().position(|x| x == u) {
+                Some(i) => d[i][0] * dy[0] + d[i][1] * dy[1],
+                // the estimate moves with the samples taken, not with y now
+                None if self.estimate.is_some_and(|e| e.contains(*u)) => 0.0,
+                None => return Err(format!("value reference {u} is not an unknown of the derivatives")),
+            };
         }
         Ok(())
     }
@@ -173,7 +165,7 @@ impl Model for CancellerModel {
         let (h, t0, k_next, ud, delay) = (r.f64()?, r.f64()?, r.u64()?, [r.f64()?, r.f64()?], r.f64()?);
         let has_pending = r.bool()?;
         let (tr, u) = (r.f64()?, [r.f64()?, r.f64()?]);
-        *self = CancellerModel { k, h, t0, k_next, ud, delay, pending: has_pending.then_some((tr, u)) };
+        *self = CancellerModel { estimate: self.estimate, k, h, t0, k_next, ud, delay, pending: has_pending.then_some((tr, u)) };
         Ok(())
     }
     fn box_clone(&self) -> Box<dyn Model> {

@@ -7,6 +7,8 @@
 
 #![allow(dead_code, clippy::missing_safety_doc)]
 
+pub mod derivative_cases;
+
 use std::ffi::c_void;
 use std::fmt::Debug;
 use std::ptr::null_mut;

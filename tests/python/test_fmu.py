@@ -1,6 +1,7 @@
 """FMPy 0.3.32 checks of the four FMUs (build them first: `cargo run --release -- fmu`)."""
 
 import ctypes
+import functools
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 import slycot_pipeline as sp
-from fmu_helpers import PRESET, LogSink, Unpacked, fmu_path, ofdm_signal, record_cs, reference, run_cs, set_params
+from fmu_helpers import PRESET, LogSink, Unpacked, fmu_path, init_failure, ofdm_signal, record_cs, reference, run_cs, set_params
 
 NAMES = ["RelayStation", "RelayStationClocked", "Canceller", "RelayPlant"]
 DT = 0.25
@@ -19,6 +20,8 @@ CS_TOL = 1e-10
 # the canceller the exact reference models (Q = I); the designed one is checked against the FMU's
 # own other modes and halves below
 IDEAL = dict(canceller=2)
+# the serialized FMU state of RelayStation with the designed canceller (fmu-src/README.md)
+STATE_BYTES = 3124
 
 
 def close(a, b, tol=CS_TOL):
@@ -190,7 +193,7 @@ def test_clocked_me_master_matches(units, ofdm):
     f = unp.model("me")
     f.instantiate()
     set_params(f, unp, IDEAL)
-    nx = 6
+    nx = len(unp.md.derivatives)
     x = (ctypes.c_double * nx)()
     dx = (ctypes.c_double * nx)()
     try:
@@ -235,7 +238,8 @@ def test_clocked_me_master_matches(units, ofdm):
 
 def fmu_gamma(unp, **params):
     f = unp.slave("g")
-    f.instantiate()
+    # an FMU with a Clock needs Event Mode in Co-Simulation
+    f.instantiate(eventModeUsed=any(v.type == "Clock" for v in unp.md.modelVariables))
     try:
         set_params(f, unp, params)
         f.enterInitializationMode()
@@ -280,6 +284,51 @@ def test_designed_canceller_matches_an_independent_simulation_of_the_exported_q(
     assert np.max(np.abs(got["ud"][::4] - 0.7489293709 * v[::4])) < 3e-10
 
 
+EXACT = 2  # the `method` enumeration: 1 fsfh, 2 exact
+
+
+@functools.lru_cache(maxsize=None)
+def cli_design(pulse, method):
+    """`sdrelay design --pulse P --method M --json` with the FMUs' defaults (no fine lifting)."""
+    return sp.sdrelay_json("design", "--pulse", pulse, "--method", method, "--fine-n", "0", "--json")
+
+
+@pytest.mark.parametrize("name", ["RelayStation", "RelayStationClocked", "Canceller"])
+@pytest.mark.parametrize("pulse, w", [("square", 1), ("rrc", 2)])
+def test_exact_method_gamma_is_the_librarys_optimum(units, name, pulse, w):
+    """method = exact runs the library's exact sampled-data synthesis (`sdrelay design --method
+    exact`): the same gamma (the same computation: measured 0), no larger than the exact
+    sampled-data norm of the FSFH canceller (square 0.2678982 against 0.2745294, RRC 0.0466713
+    against 0.0469271, README) and than the FSFH gamma the FMU reports with method = fsfh."""
+    unp = units[name]
+    exact = cli_design(pulse, "exact")
+    fsfh = cli_design(pulse, "fsfh")
+    g = fmu_gamma(unp, W=w, method=EXACT)
+    assert abs(g - exact["gamma"]) <= 1e-12 * exact["gamma"], (g, exact["gamma"])
+    assert g < fsfh["sampled_data_hinf"]
+    g_fsfh = fmu_gamma(unp, W=w)
+    assert abs(g_fsfh - fsfh["gamma"]) <= 1e-12 * fsfh["gamma"], (g_fsfh, fsfh["gamma"])
+    assert g < g_fsfh
+
+
+@pytest.mark.parametrize("params", [dict(), dict(f=0.3, a2=500.0, L=2.0)])
+def test_exact_method_canceller_matches_an_independent_simulation_of_the_exported_q(units, ofdm, params):
+    """RelayStation with method = exact against fmu_helpers.reference running the Youla parameter
+    Q that `sdrelay design --method exact` exports, in internal-model form with the reference's
+    own analog loop and sampled G22 (as for the FSFH canceller above). Measured: 8.3e-13 (preset)
+    and 2.3e-13 relative to the signal; the FSFH canceller's loop is more than 1e-4 off."""
+    t, v = ofdm
+    v = v[:320]
+    q = cli_design("square", "exact")["internal_model"]["q"]
+    got = run_cs(units["RelayStation"], v, DT, dict(params, method=EXACT))
+    ref = reference(v, DT, q=q, **params)
+    for k, r in (("u", "u"), ("y", "y"), ("z", "z"), ("ud", "ud_read")):
+        assert close(got[k], ref[r], 1e-11), (k, np.max(np.abs(got[k] - ref[r])))
+    # the test sees which Q runs: the FSFH canceller's output is far from the exact one's
+    fsfh = reference(v, DT, q=cli_design("square", "fsfh")["internal_model"]["q"], **params)
+    assert not close(got["u"], fsfh["u"], 1e-4)
+
+
 def test_designed_canceller_me_follows_cs(units, ofdm):
     """Model Exchange with CVode (rtol 1e-10) follows Co-Simulation with the designed canceller."""
     t, v = ofdm
@@ -292,7 +341,14 @@ def test_designed_canceller_me_follows_cs(units, ofdm):
     assert np.max(np.abs(u - cs["u"])) < 1e-8 * max(1.0, np.max(np.abs(cs["u"])))
 
 
-def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
+# extra loop-back paths of the true channel (the path slots, tests/python/test_fmu_paths.py)
+SLOTS = dict(path2_r=2e-4, path2_L=2.5, path2_phase_deg=30.0, path3_r=1e-4, path3_L=3.0, path3_phase_deg=-45.0)
+
+
+@pytest.mark.parametrize("plant", [dict(), SLOTS], ids=["single-path", "path-slots"])
+def test_canceller_and_plant_reproduce_relay_station(units, ofdm, plant):
+    """Canceller + RelayPlant (the true channel, with or without the extra path slots; the
+    canceller designs for the nominal one) is RelayStation with the same channel."""
     t, v = ofdm
     v = v[:400]
     c, p = units["Canceller"], units["RelayPlant"]
@@ -301,6 +357,7 @@ def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
     fp.instantiate()
     out = np.zeros((len(v), 2))
     try:
+        set_params(fp, p, plant)
         for f in (fc, fp):
             f.enterInitializationMode(startTime=0.0)
             f.exitInitializationMode()
@@ -315,7 +372,7 @@ def test_canceller_and_plant_reproduce_relay_station(units, ofdm):
     finally:
         fc.freeInstance()
         fp.freeInstance()
-    whole = run_cs(units["RelayStation"], v, DT)
+    whole = run_cs(units["RelayStation"], v, DT, plant)
     # the same computations in the same order: measured 0
     assert np.max(np.abs(out - whole["u"])) < 1e-14
 
@@ -333,8 +390,8 @@ def test_fmu_state_round_trips_are_exact(units, ofdm):
         record_cs(f, unp, v[:40], DT, ["u"])
         s = f.getFMUState()
         blob = f.serializeFMUState(s)
-        # fmu-src/README.md: the serialized state of RelayStation (designed canceller) is 2500 bytes
-        assert len(blob) == 2500
+        # fmu-src/README.md: the serialized state of RelayStation (designed canceller) is STATE_BYTES
+        assert len(blob) == STATE_BYTES
         cont = record_cs(f, unp, v[40:120], DT, ["u", "y", "ud"], k0=40)
         # back to the snapshot in the same instance
         f.setFMUState(s)
@@ -398,23 +455,14 @@ def test_instances_do_not_interfere(units, ofdm):
         (dict(channel_gain_scale=float("nan")), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_gain_scale=-1.0), "channel_gain_scale", "[0, 1e6]"),
         (dict(channel_phase_deg=float("inf")), "channel_phase_deg", "finite"),
+        (dict(canceller=4, method=EXACT), "method", "robust"),
     ],
 )
 def test_bad_parameter_gives_error_and_log(units, params, name, needle):
     unp = units["RelayStation"]
-    log = LogSink()
-    f = unp.slave("bad")
-    f.instantiate(logMessage=log)
-    try:
-        set_params(f, unp, params)
-        f.enterInitializationMode()
-        with pytest.raises(FMICallException) as e:
-            f.exitInitializationMode()
-        assert e.value.status == 3
-        text = log.text()
-        assert f"`{name}`" in text and needle in text, text
-    finally:
-        f.freeInstance()
+    status, text = init_failure(unp, params)
+    assert status == 3
+    assert f"`{name}`" in text and needle in text, text
     # the process survives and a good instance still works
     ok = run_cs(unp, np.ones((8, 2)), DT)
     assert np.all(np.isfinite(ok["u"]))
@@ -433,6 +481,10 @@ def test_out_of_range_enumeration_and_integer_are_refused(units):
         with pytest.raises(FMICallException):
             f.setInt64([unp.vr["W"]], [7])
         assert "square" in log.text()
+        f.reset()
+        with pytest.raises(FMICallException):
+            f.setInt64([unp.vr["method"]], [3])
+        assert "`method`" in log.text() and "exact" in log.text(), log.text()
     finally:
         f.freeInstance()
 
@@ -504,7 +556,7 @@ def _me_cvode_fmusim_style(unp, v, params, restart_on_flag=True):
         flags = [changed]
         f.enterContinuousTimeMode()
         inp = _HeldInput(f, vin, v, DT)
-        solver = CVodeSolver(nx=6, nz=0, get_x=f.getContinuousStates, set_x=f.setContinuousStates, get_dx=f.getContinuousStateDerivatives, get_z=f.getEventIndicators,
+        solver = CVodeSolver(nx=len(unp.md.derivatives), nz=0, get_x=f.getContinuousStates, set_x=f.setContinuousStates, get_dx=f.getContinuousStateDerivatives, get_z=f.getEventIndicators,
                              get_nominals=f.getNominalsOfContinuousStates, set_time=f.setTime, input=inp, startTime=0.0, relativeTolerance=1e-9)
         u = []
         t = 0.0
