@@ -199,8 +199,8 @@ impl Rls {
         let err = t - phi.dot(&self.theta);
         let pc = self.p * phi.conjugate();
         let denom = self.lambda + phi.dot(&pc).re;
-        // one division a sample: the 20 complex divisions by real numbers this replaced were a
-        // fifth of the canceller's time (the estimate moves in its last bits only)
+        // one division a sample instead of 20 complex divisions by real numbers (the estimate
+        // moves in its last bits only)
         let inv_denom = 1.0 / denom;
         let k = pc.map(|x| x * inv_denom);
         self.theta += k * err;
