@@ -16,8 +16,9 @@
 # Tests run against the mutants: the library's unit tests (`--lib`: every module of the core has
 # them, and the closed-form references of plant.rs and ber.rs live there), one compile a mutant;
 # MUTANTS_TESTS='--lib --test design_core' (cargo test target flags) widens that at the cost of a
-# second compile a mutant; MUTANTS_FILTER=ber:: runs only the tests whose names contain it (several,
-# space-separated: any of them); MUTANTS_EXCLUDE=REGEX leaves out the mutants it matches (--exclude-re).
+# second compile a mutant; MUTANTS_FILTER=ber:: runs only the tests whose names contain it (one
+# filter: cargo mutants hands it to `cargo test` as TESTNAME, and a second word is an error that
+# counts every mutant as caught); MUTANTS_EXCLUDE=REGEX leaves out the mutants it matches (--exclude-re).
 # pytest and rust-fmi are not run here.
 #
 # The mutants run in a scratch copy of the work tree ($MUTANTS_DIR, default
