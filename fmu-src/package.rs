@@ -335,10 +335,8 @@ pub fn build_all(bins: &[Binaries], out_dir: &Path) -> Result<Vec<PathBuf>, Stri
         let path = out_dir.join(format!("{id}.fmu"));
         let doc = documentation(spec, Fmi::V3);
         let xml3 = with_generation_date(spec.xml, &date);
-        let mut entries: Vec<(String, &[u8])> = vec![
-            ("modelDescription.xml".into(), xml3.as_bytes()),
-            ("terminalsAndIcons/terminalsAndIcons.xml".into(), spec.terminals_xml.as_bytes()),
-        ];
+        let mut entries: Vec<(String, &[u8])> =
+            vec![("modelDescription.xml".into(), xml3.as_bytes()), ("terminalsAndIcons/terminalsAndIcons.xml".into(), spec.terminals_xml.as_bytes())];
         entries.extend(bins.iter().map(|b| (format!("binaries/{}/{id}.{}", b.platform.tuple, b.platform.ext), &b.fmi3[..])));
         entries.push(("documentation/index.html".into(), doc.as_bytes()));
         write_fmu(&path, &entries)?;

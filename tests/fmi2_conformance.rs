@@ -12,8 +12,8 @@ mod common;
 
 use common::{expect_error, inputs, Inst, Log, StateFns, DISCARD, ERROR, OK};
 use sdrelay::fmu::fmi2::api::*;
-use sdrelay::fmu::models::station::NX;
 use sdrelay::fmu::models::specs::{canceller as ca, relay_plant as rp, relay_station as rs};
+use sdrelay::fmu::models::station::NX;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::ptr::{null, null_mut};

@@ -12,8 +12,8 @@ mod common;
 
 use common::{expect_error, expect_refused, Inst, Log, StateFns, ERROR, OK};
 use sdrelay::fmu::fmi3::api::*;
-use sdrelay::fmu::models::station::NX;
 use sdrelay::fmu::models::specs::{relay_station as rs, relay_station_clocked as rc};
+use sdrelay::fmu::models::station::NX;
 use std::collections::BTreeSet;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
