@@ -5,12 +5,13 @@ plot v, u and the channel estimate against the true channel.
     pip install -r examples/requirements-adaptive-drift.txt
     python examples/fmpy_adaptive_drift.py [--horizon 2e6] [--fmu target/fmu/RelayStation.fmu] [--out DIR]
 
-The scenario (issue 8, `sdrelay ber --drift standard`), as far as the FMU's one loop-back path
-carries it: a2(t) = 2000 (1 + 0.10 sin(2 pi t / 1e6 h)), +2 % from t = 1.5e6 h, the carrier phase
-ramping +20 deg per 1e6 h. The master sets the FMU's tunable `channel_gain_scale` and
-`channel_phase_deg` at every sampling instant (they act from that instant on: piecewise constant
-per period, the library's rule). The second path of the library's scenario (r2 = 0.03 at
-L2 = 2.5 h) needs a path slot the FMU does not have yet. The canceller starts from the nominal
+The scenario (issue 8, `sdrelay ber --drift standard`): a2(t) = 2000 (1 + 0.10 sin(2 pi t / 1e6 h)),
++2 % from t = 1.5e6 h, the main path's carrier phase ramping +20 deg per 1e6 h, and a second path
+r2 = 0.03 at L2 = 2.5 h (its phase from f L2) through the same amplifier. The master sets the
+FMU's tunable `channel_gain_scale` and `channel_phase_deg` at every sampling instant (they act
+from that instant on: piecewise constant per period, the library's rule); the second path goes
+into the path slot 2 (`path2_r`, `path2_L` fixed, `path2_phase_deg`, which the master sets to
+minus the main path's ramp because `channel_phase_deg` turns every path). The canceller starts from the nominal
 single path: whitener calibration at -100 dB relay gain for 1e4 h, gain ramp over 2e4 h, then
 tracking at full gain (a2 = 2000, 66 dB). The input v is OFDM (BPSK on 64 subcarriers, cyclic
 prefix 16, square pulse of 2 h). Co-Simulation with dt = h, through FMPy's FMI 3.0 API.
@@ -61,19 +62,23 @@ def main():
     v = ofdm(n)
     t = np.arange(n, dtype=float)
     scale, phase = standard_drift(t)
-    # the true tap the estimate's first entry (lag chat_first_lag = 2) stands for
+    # the true tap the estimate's first entry (lag chat_first_lag = 2) stands for: the main path's
+    # (the second path, 2.5 h late, reaches the samples from lag 4 on)
     alpha = 1.0 * 2000.0 * 0.15
     true = alpha * scale * np.exp(-1j * (2 * np.pi * ((10000.0 * 1.0) % 1.0) + np.radians(phase)))  # f L reduced mod 1 first
     rec_t, rec, last_u = [], [], []
     vin, vch = [vr["v_I"], vr["v_Q"]], [vr["channel_gain_scale"], vr["channel_phase_deg"]]
     outs = [vr[k] for k in ("u_I", "u_Q", "chat_re_1", "chat_im_1", "canceller_gain", "guard_events")]
     start = time.perf_counter()
-    f.setFloat64(vch, [scale[0], phase[0]])
+    # the second path: gain a1 a2(t) r2 (channel_gain_scale scales it too), phase 2 pi f L2 only
+    f.setFloat64([vr["path2_r"], vr["path2_L"]], [0.03, 2.5])
+    vch = vch + [vr["path2_phase_deg"]]
+    f.setFloat64(vch, [scale[0], phase[0], -phase[0]])
     f.enterInitializationMode()
     f.exitInitializationMode()
     lag = f.getInt32([vr["chat_first_lag"]])[0]
     for k in range(n):
-        f.setFloat64(vch, [scale[k], phase[k]])
+        f.setFloat64(vch, [scale[k], phase[k], -phase[k]])
         f.setFloat64(vin, [v[k, 0], v[k, 1]])
         f.doStep(currentCommunicationPoint=float(k), communicationStepSize=1.0)
         if k >= n - 200:
@@ -112,7 +117,7 @@ def main():
     fig, ax = plt.subplots(4, 1, figsize=(10, 11))
     w = slice(max(0, n - 200), n)
     tw = np.arange(n)[w]
-    ax[0].set_title(f"RelayStation.fmu, canceller = adaptive, standard drift (one path), {n:.3g} h through FMPy")
+    ax[0].set_title(f"RelayStation.fmu, canceller = adaptive, standard drift (two paths), {n:.3g} h through FMPy")
     ax[0].plot(tw, v[w, 0], label="v_I (received)")
     lu = np.array(last_u)
     ax[0].plot(tw, v[w, 1], label="v_Q")

@@ -14,6 +14,7 @@
 
 use sdrelay::fmu::fmi3::api::*;
 use sdrelay::fmu::models::specs::{canceller as cm, relay_plant as pm, relay_station as rs, relay_station_clocked as rc};
+use sdrelay::fmu::models::station::NX;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::ptr::{null, null_mut};
 use std::time::Instant;
@@ -100,12 +101,12 @@ unsafe fn memcheck(n: usize) {
         let (mut a, mut b, mut c, mut d, mut e, mut te) = (0u8, 0u8, 0u8, 0u8, 0u8, 0.0);
         ok(fmi3UpdateDiscreteStates(m, &mut a, &mut b, &mut c, &mut d, &mut e, &mut te), "update");
         ok(fmi3EnterContinuousTimeMode(m), "ct");
-        let mut x = [0.0; 6];
-        let mut dx = [0.0; 6];
-        ok(fmi3GetContinuousStates(m, x.as_mut_ptr(), 6), "x");
+        let mut x = [0.0; NX];
+        let mut dx = [0.0; NX];
+        ok(fmi3GetContinuousStates(m, x.as_mut_ptr(), NX), "x");
         ok(fmi3SetTime(m, 0.1), "t");
-        ok(fmi3SetContinuousStates(m, x.as_ptr(), 6), "set x");
-        ok(fmi3GetContinuousStateDerivatives(m, dx.as_mut_ptr(), 6), "dx");
+        ok(fmi3SetContinuousStates(m, x.as_ptr(), NX), "set x");
+        ok(fmi3GetContinuousStateDerivatives(m, dx.as_mut_ptr(), NX), "dx");
         fmi3FreeInstance(m);
 
         // the clocked FMU through one tick, Canceller and RelayPlant
@@ -290,12 +291,12 @@ unsafe fn memcheck2(n: usize) {
         };
         ok(f2::fmi2NewDiscreteStates(m, &mut info), "new discrete states");
         ok(f2::fmi2EnterContinuousTimeMode(m), "ct");
-        let mut x = [0.0; 6];
-        let mut dx = [0.0; 6];
-        ok(f2::fmi2GetContinuousStates(m, x.as_mut_ptr(), 6), "x");
+        let mut x = [0.0; NX];
+        let mut dx = [0.0; NX];
+        ok(f2::fmi2GetContinuousStates(m, x.as_mut_ptr(), NX), "x");
         ok(f2::fmi2SetTime(m, 0.1), "t");
-        ok(f2::fmi2SetContinuousStates(m, x.as_ptr(), 6), "set x");
-        ok(f2::fmi2GetDerivatives(m, dx.as_mut_ptr(), 6), "dx");
+        ok(f2::fmi2SetContinuousStates(m, x.as_ptr(), NX), "set x");
+        ok(f2::fmi2GetDerivatives(m, dx.as_mut_ptr(), NX), "dx");
         let mut d = [0.0; 2];
         ok(f2::fmi2GetDirectionalDerivative(m, [rs::U_I, rs::DER_X_P_I].as_ptr(), 2, &rs::X_P_I, 1, [1.0].as_ptr(), d.as_mut_ptr()), "dd");
         f2::fmi2FreeInstance(m);
