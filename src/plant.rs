@@ -259,8 +259,11 @@ impl RelayParams {
     /// `sdhinfnorm`'s `delay` in time), so every loop-back path's delay grows by d while its
     /// carrier phase stays the physical one (the delay is in the baseband processing, not on
     /// the air). The relay output of the real loop is this loop's output delayed by d. Refused
-    /// (an error naming `delay`): d outside [0, h] or off the grid h/N of the lifting factor `n`.
+    /// (an error naming `delay`): d outside [0, h] or off the grid h/N of the lifting factor `n`;
+    /// the parameters themselves are checked first ([`RelayParams::validate`]), so a bad h is
+    /// named as such and not as a delay outside [0, h].
     pub fn with_computational_delay(&self, d: f64, n: usize) -> Result<RelayParams> {
+        self.validate(n)?;
         if !(d.is_finite() && (0.0..=self.h).contains(&d)) {
             return Err(Error::param("delay", format!("the computational delay must be in [0, h] = [0, {}], got {d}", self.h)));
         }
