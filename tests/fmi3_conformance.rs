@@ -134,6 +134,9 @@ fn allowed(st: St) -> BTreeSet<&'static str> {
     const DEPS: &[&str] = &["fmi3GetNumberOfVariableDependencies", "fmi3GetVariableDependencies"];
     const DERIV: &[&str] = &["fmi3GetDirectionalDerivative", "fmi3GetAdjointDerivative"];
     const INITIALIZED: &[&str] = &["fmi3GetNominalsOfContinuousStates", "fmi3Terminate"];
+    // beyond the standard's lists (Instantiated, Event Mode): the two counts are answered in
+    // every state with a model (fmi-rs 0.3.4 asks in Continuous-Time Mode; fmu-src/fmi3/table.rs)
+    const COUNTS: &[&str] = &["fmi3GetNumberOfContinuousStates", "fmi3GetNumberOfEventIndicators"];
     // per state: the groups of calls allowed there and the other calls
     let (groups, others): (&[&[&str]], &[&str]) = match st {
         St::Instantiated => (
@@ -141,7 +144,7 @@ fn allowed(st: St) -> BTreeSet<&'static str> {
             &["fmi3EnterConfigurationMode", "fmi3GetNumberOfContinuousStates", "fmi3GetNumberOfEventIndicators", "fmi3EnterInitializationMode"],
         ),
         St::Initialization => (
-            &[get, set, DERIV],
+            &[get, set, DERIV, COUNTS],
             &[
                 "fmi3GetContinuousStateDerivatives",
                 "fmi3GetContinuousStates",
@@ -178,7 +181,7 @@ fn allowed(st: St) -> BTreeSet<&'static str> {
             ],
         ),
         St::ContinuousTime => (
-            &[get, set, DERIV, INITIALIZED],
+            &[get, set, DERIV, INITIALIZED, COUNTS],
             &[
                 "fmi3SetTime",
                 "fmi3SetContinuousStates",
@@ -193,7 +196,7 @@ fn allowed(st: St) -> BTreeSet<&'static str> {
             (&[get, set, DERIV, INITIALIZED], &["fmi3GetOutputDerivatives", "fmi3DoStep", "fmi3EnterEventMode", "fmi3EnterConfigurationMode"])
         }
         St::Terminated => (
-            &[get, DERIV],
+            &[get, DERIV, COUNTS],
             &[
                 "fmi3GetContinuousStateDerivatives",
                 "fmi3GetContinuousStates",

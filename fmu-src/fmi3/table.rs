@@ -147,8 +147,12 @@ pub static RULES: &[Rule] = &[
     r("fmi3GetEventIndicators", INIT | EVENT | CONT | TERM, ME),
     r("fmi3GetContinuousStates", INIT | EVENT | CONT | TERM, ME),
     r("fmi3GetNominalsOfContinuousStates", INIT | EVENT | CONT | TERM, ME),
-    r("fmi3GetNumberOfEventIndicators", INST | EVENT, ME),
-    r("fmi3GetNumberOfContinuousStates", INST | EVENT, ME),
+    // the standard lists these two in Instantiated and Event Mode; they are queries without side
+    // effects, importers ask them later too (fmi-rs 0.3.4's solver right after
+    // fmi3EnterContinuousTimeMode; the Reference-FMUs answer in any state): answered wherever
+    // the instance has its model
+    r("fmi3GetNumberOfEventIndicators", INST | INIT | EVENT | CONT | TERM, ME),
+    r("fmi3GetNumberOfContinuousStates", INST | INIT | EVENT | CONT | TERM, ME),
     r("fmi3EnterStepMode", EVENT, CS),
     r("fmi3GetOutputDerivatives", STEP | TERM, CS),
     r("fmi3DoStep", STEP, CS),
