@@ -3,9 +3,10 @@
 //! (whitened RLS, 4 complex taps, order-16 whitener, Q) against the fixed canceller's runtime
 //! (`sim::closed::Ctrl`, Q with the exact G22 model) on the same y_d. (2) One 57 600-symbol BER
 //! point on a static channel: the adaptive canceller in the per-sample simulation against the
-//! paper's canceller in the exact simulator's fast path (designs done once, outside the timing).
+//! paper's canceller in the exact simulator's fast path (designs done once, outside the timing),
+//! and against the paper's canceller in the same per-sample simulation.
 //!
-//! Run: `cargo bench --bench adaptive`. Thread CPU time (/proc/thread-self/schedstat).
+//! Run: `cargo bench --bench adaptive`. Thread CPU time (CLOCK_THREAD_CPUTIME_ID).
 
 use sdrelay::adaptive::run::{run_point_varying, Runner, VaryingOptions};
 use sdrelay::adaptive::{AdaptiveCanceller, AdaptiveOptions, Taps, C64};
@@ -62,6 +63,21 @@ fn main() {
         let runner = Runner::Adaptive(d.q().clone());
         let (t_point_fixed, t_point_adapt, ratio, r1, r2) =
             paired(9, || run_point(&p, &fixed, &spec).unwrap(), || run_point_varying(&p, &p, &runner, &spec, &vopts).unwrap());
+        // the same comparison inside the per-sample simulation: the paper's Q with the nominal
+        // FIR internal model (what separates the estimator's cost from the simulator's)
+        let fixed_fir = Runner::Fixed { q: d.q().clone(), model: true };
+        let (t_fir, t_adapt_same, ratio_same, _, _) = paired(
+            9,
+            || run_point_varying(&p, &p, &fixed_fir, &spec, &vopts).unwrap(),
+            || run_point_varying(&p, &p, &runner, &spec, &vopts).unwrap(),
+        );
+        println!(
+            "{:6} 57 600-symbol BER point, both in the per-sample simulation: fixed (FIR internal model) {:.1} ms, adaptive {:.1} ms, ratio {:.2}",
+            pulse.name(),
+            t_fir * 1e3,
+            t_adapt_same * 1e3,
+            ratio_same
+        );
         println!(
             "{:6} 57 600-symbol BER point: fixed (exact fast path) {:.1} ms, adaptive (per-sample simulation) {:.1} ms, ratio {:.2} \
              (medians of 9 alternating runs; {} periods; errors {} of {} bits / {} of {} bits counted after {:.0e} h)",

@@ -5,7 +5,7 @@
 //! times the measured fixed-step cost of a period).
 //!
 //! Run: `cargo bench --bench ber` (`-- --quick` skips the figure set). Times are wall clock and,
-//! for the single point, the thread's own CPU time (/proc/thread-self/schedstat), which other
+//! for the single point, the thread's own CPU time (CLOCK_THREAD_CPUTIME_ID), which other
 //! processes on a shared machine do not inflate.
 
 use sdrelay::ber::{run_point, BerSpec};

@@ -8,7 +8,7 @@
 //!     against the same process with the N = 256 re-lifting switched back on (`--fine-n 256`).
 //!
 //! Run: `cargo bench --bench exact` (after `cargo build --release`, for (3)). (1) and (2): thread
-//! CPU time (/proc/thread-self/schedstat); the machine's other load does not enter them.
+//! CPU time (CLOCK_THREAD_CPUTIME_ID); the machine's other load does not enter them.
 
 use sdrelay::design::{design_preset, lifted_norm, DesignOptions, Method};
 use sdrelay::plant::Pulse;

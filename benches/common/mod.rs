@@ -3,12 +3,29 @@
 
 #![allow(dead_code)] // each bench uses the part it needs
 
-/// CPU seconds the calling thread has run (Linux schedstat; NaN where it is not available).
+/// CPU seconds the calling thread has run (NaN where it is not available), from
+/// clock_gettime(CLOCK_THREAD_CPUTIME_ID), which brings the kernel's count up to date when
+/// read. Not /proc/thread-self/schedstat: for a running thread that is updated only at the
+/// scheduler tick (4 ms at HZ = 250), which made 12 ms runs read as multiples of 4 ms.
 pub fn thread_cpu_s() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse::<f64>().ok()))
-        .map_or(f64::NAN, |ns| ns * 1e-9)
+    #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+    {
+        #[repr(C)]
+        struct Timespec {
+            tv_sec: i64,
+            tv_nsec: i64,
+        }
+        extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+        let mut ts = Timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: `ts` is a valid, writable timespec (64-bit time_t on the Linux targets built)
+        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9;
+        }
+    }
+    f64::NAN
 }
 
 /// Mean thread CPU seconds of `f` over `reps` runs after one warm-up run, and its last result.

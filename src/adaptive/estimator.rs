@@ -177,6 +177,18 @@ impl Whitener {
         }
         s
     }
+
+    /// [`Whitener::apply`] to two signals in one pass over the coefficients (each sum in the
+    /// same order as `apply`'s: the same bits).
+    #[inline]
+    pub fn apply_pair(&self, x0: [C64; 2], past: [&[C64; HISTORY]; 2]) -> (C64, C64) {
+        let [mut s, mut t] = x0;
+        for ((a, p), q) in self.a.iter().zip(past[0]).zip(past[1]) {
+            s -= a * p;
+            t -= a * q;
+        }
+        (s, t)
+    }
 }
 
 /// Complex RLS for t\[n\] = phi\[n\]^T theta + noise, exponential forgetting lambda.
@@ -206,7 +218,13 @@ impl Rls {
         self.theta += k * err;
         // P = (P - k phi^T P) / lambda; phi^T P = (P^H conj phi)^T = pc^H for Hermitian P
         let inv_lambda = 1.0 / self.lambda;
-        self.p = (self.p - k * pc.adjoint()).map(|x| x * inv_lambda);
+        // element by element in one pass (the same arithmetic as (P - k pc^H) / lambda)
+        for j in 0..TAPS {
+            let pcj = pc[j].conj();
+            for i in 0..TAPS {
+                self.p[(i, j)] = (self.p[(i, j)] - k[i] * pcj) * inv_lambda;
+            }
+        }
         // keep P Hermitian (rounding would otherwise let it drift off and the RLS diverge)
         self.updates = self.updates.wrapping_add(1);
         if self.updates.is_multiple_of(16) {
@@ -265,14 +283,15 @@ impl PemEstimator {
     /// the RLS runs.
     #[inline]
     pub fn update(&mut self, y: C64, e: C64, u: C64, calibrating: bool) {
-        if calibrating {
+        let uf = if calibrating {
             self.whitener.observe(e);
+            self.whitener.apply(u, self.u_hist.window())
         } else {
-            let yf = self.whitener.apply(y, self.y_hist.window());
+            let (yf, uf) = self.whitener.apply_pair([y, u], [self.y_hist.window(), self.u_hist.window()]);
             let phi = self.regressor();
             self.rls.update(&phi, yf);
-        }
-        let uf = self.whitener.apply(u, self.u_hist.window());
+            uf
+        };
         self.uf_hist.push(uf);
         self.y_hist.push(y);
         self.u_hist.push(u);
