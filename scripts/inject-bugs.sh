@@ -33,7 +33,7 @@ done
 # id | file | perl substitution (applied with -0pi) | what the bug is
 BUGS=(
   'd11|src/lifting.rs|s/(let \(c1x, d11, d12\) = split\(&c1\);)/$1 let d11 = la::scale(-1.0, &d11);/|sign of the whole lifted D11 flipped'
-  'sim-alpha|src/sim/analog.rs|s/let gain = la::scale\(p\.alpha\(\), &p\.a_l\(\)\);/let gain = la::scale(p.alpha() * 1.001, &p.a_l());/|simulator alpha x 1.001'
+  'sim-alpha|src/sim/analog.rs|s/(let gains: Vec<M> = p\.loop_back\(\)\.into_iter\(\)\.map\(\x7c\(_, g\)\x7c )g\)/$1la::scale(1.001, \&g))/|simulator alpha x 1.001 (every loop gain of the static simulator)'
   'eps-ignored|src/design.rs|s/, opts\.eps\)/, 1e-4)/g|--eps ignored by the design (fixed 1e-4)'
   'ci-level|src/ber.rs|s/clopper_pearson\(errors, res\.bits, 0\.95\)/clopper_pearson(errors, res.bits, 0.99)/|Clopper-Pearson level 0.95 -> 0.99'
   'al-transposed|src/plant.rs|s/vec!\[c, s\], vec!\[-s, c\]/vec![c, -s], vec![s, c]/|A_L transposed'
