@@ -221,10 +221,11 @@ fn fixed_canceller_diverges_in_the_standard_scenario() {
 }
 
 /// The robust design for D = 10 %: 1 / ||G22 Q|| >= D, and the exact stable ranges (spectral
-/// radius of the period map) cover a2 in [1800, 2200] and a carrier phase of +-5.7 deg.
+/// radius of the period map) cover a2 in [1800, 2200] and a carrier phase of +-5.7 deg; they are
+/// the README's (a2 in [1745.8, 2201.5] square, [1540.6, 2207.6] RRC; +-6.24 / +-6.31 deg).
 #[test]
 fn robust_design_covers_ten_percent() {
-    for pulse in [Pulse::Square, Pulse::Rrc] {
+    for (pulse, readme_a2, readme_phase) in [(Pulse::Square, (1745.8, 2201.5), 6.24), (Pulse::Rrc, (1540.6, 2207.6), 6.31)] {
         let d = PulseDesign::robust(pulse, 0, 0.10).unwrap();
         let info = d.design.robust.clone().unwrap();
         assert!(info.achieved_margin >= 0.10 && info.achieved_margin < 0.102, "{pulse:?}: {info:?}");
@@ -232,6 +233,11 @@ fn robust_design_covers_ten_percent() {
         assert!(a2.low <= 1800.0 && a2.high >= 2200.0, "{pulse:?}: a2 range {} .. {}", a2.low, a2.high);
         let ph = stable_range(pulse, Kind::Robust, &d, Perturb::Phase).unwrap();
         assert!(ph.low <= -5.7 && ph.high >= 5.7, "{pulse:?}: phase range {} .. {}", ph.low, ph.high);
+        assert!((a2.low - readme_a2.0).abs() <= 0.05 && (a2.high - readme_a2.1).abs() <= 0.05, "{pulse:?}: a2 {a2:?}, README {readme_a2:?}");
+        assert!(
+            (ph.low + readme_phase).abs() <= 0.005 && (ph.high - readme_phase).abs() <= 0.005,
+            "{pulse:?}: phase {ph:?}, README +-{readme_phase}"
+        );
         // the small-gain margin implies these (a gain error delta, a phase error with
         // |e^{j theta} - 1| = 2 sin(theta / 2) <= margin); the exact ranges may be wider
         let m = info.achieved_margin;

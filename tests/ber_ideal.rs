@@ -114,3 +114,35 @@ fn synchronising_terminal_absorbs_a_clock_offset() {
     assert_eq!((da, db), (0.75, 0.0));
     assert!((a.errors as i64 - b.errors as i64).abs() <= 2, "{} vs {}", a.errors, b.errors);
 }
+
+/// ln P(X <= k) for X ~ Bin(n, p), by summing the terms (pmf(j + 1) / pmf(j) = (n - j) / (j + 1)
+/// p / (1 - p)) in log space: independent of the library's incomplete-beta route.
+fn ln_binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
+    let (mut ln_term, mut ln_sum) = (n as f64 * (-p).ln_1p(), f64::NEG_INFINITY);
+    for j in 0..=k {
+        let (hi, lo) = if ln_sum > ln_term { (ln_sum, ln_term) } else { (ln_term, ln_sum) };
+        ln_sum = hi + (lo - hi).exp().ln_1p();
+        ln_term += ((n - j) as f64 / (j + 1) as f64).ln() + (p / (1.0 - p)).ln();
+    }
+    ln_sum
+}
+
+/// The reported ci95 is the 95 % Clopper-Pearson interval: P(X >= k; low) = P(X <= k; high) =
+/// 0.025 by direct binomial sums (measured 4e-12 and 9e-12 relative), and with no error
+/// [0, 1 - 0.025^(1/n)].
+#[test]
+fn ci95_is_the_95_percent_clopper_pearson_interval() {
+    let p = RelayParams::preset(Pulse::Square);
+    let r = run_point(&p, &Canceller::Bypass, &BerSpec::new(Pulse::Square, 2.0, 5760, 3)).unwrap();
+    let (k, n, [lo, hi]) = (r.errors, r.bits, r.ci95.unwrap());
+    assert!(k > 100, "{r:?}");
+    let upper_tail = -(ln_binomial_cdf(k - 1, n, lo).exp_m1()); // P(X >= k; lo)
+    let lower_tail = ln_binomial_cdf(k, n, hi).exp(); // P(X <= k; hi)
+    eprintln!("k {k} n {n}: tails {:.2e}, {:.2e} from 0.025", upper_tail / 0.025 - 1.0, lower_tail / 0.025 - 1.0);
+    assert!((upper_tail / 0.025 - 1.0).abs() < 5e-11 && (lower_tail / 0.025 - 1.0).abs() < 5e-11, "k {k} n {n}: tails {upper_tail}, {lower_tail}");
+    let r = run_point(&p, &Canceller::Bypass, &BerSpec::new(Pulse::Square, 20.0, 5760, 3)).unwrap();
+    let [lo, hi] = r.ci95.unwrap();
+    assert_eq!((r.errors, lo), (0, 0.0));
+    // measured 1.4e-12 (the quantile's bisection)
+    assert!((hi / -(0.025f64.ln() / r.bits as f64).exp_m1() - 1.0).abs() < 3e-12, "{r:?}");
+}

@@ -1,8 +1,10 @@
 //! Bad values for every design parameter and numerical edge cases of the design core
-//! (`sdrelay::design::design`): every case gives either a clear error that names the variable,
-//! or a gamma verified here independently of the design (closed-loop norm <= gamma (1 + tol),
-//! stable loop, Q and G22 stable, and a frequency grid of T_zw = G11 + G12 Q G21 below gamma);
-//! never a panic, a hang or an unverified gamma.
+//! (`sdrelay::design::design`): every case has one expected outcome, asserted: an error that
+//! names the variable, a numerical or infeasibility error of the recorded cause, or a gamma
+//! verified here independently of the design (closed-loop norm <= gamma (1 + tol), stable loop,
+//! Q and G22 stable, and a frequency grid of T_zw = G11 + G12 Q G21 below gamma); never a panic,
+//! a hang or an unverified gamma. A case that changes class (a verified gamma turning into an
+//! error, or the reverse) fails.
 
 use sdrelay::design::{design, regularized, Design, DesignOptions};
 use sdrelay::error::Error;
@@ -59,9 +61,16 @@ enum Expect {
     Reject(&'static [&'static str]),
     /// a verified gamma
     Verified,
-    /// a verified gamma or a clear error (named variable, or a numerical / infeasibility reason)
-    VerifiedOrClear,
+    /// a numerical failure whose message contains this text
+    Numerical(&'static str),
+    /// an infeasible design whose message contains this text
+    Infeasible(&'static str),
 }
+
+/// The recorded causes of the cases that fail (Numerical / Infeasible messages).
+const RANK: &str = "D12 lacks full column rank";
+const NO_CONTROLLER: &str = "no verified controller found";
+const NON_FINITE: &str = "non-finite entries";
 
 fn check(p: &RelayParams, o: &DesignOptions, expect: Expect, what: &str, limit: Duration) -> Option<f64> {
     let t0 = Instant::now();
@@ -74,21 +83,18 @@ fn check(p: &RelayParams, o: &DesignOptions, expect: Expect, what: &str, limit: 
             None
         }
         (Expect::Reject(names), other) => panic!("{what}: expected an error naming {names:?}, got {:?}", other.map(|d| d.gamma)),
-        (Expect::Verified | Expect::VerifiedOrClear, Ok(d)) => {
+        (Expect::Verified, Ok(d)) => {
             verify(&d, what);
             eprintln!("{what}: gamma {:.9} verified ({:.1} s)", d.gamma, dt.as_secs_f64());
             Some(d.gamma)
         }
         (Expect::Verified, Err(e)) => panic!("{what}: expected a verified gamma, got: {e}"),
-        (Expect::VerifiedOrClear, Err(e)) => {
-            let msg = e.to_string();
-            match &e {
-                Error::InvalidParameter { name, .. } => assert!(!name.is_empty(), "{what}: {msg}"),
-                Error::Numerical(m) | Error::Infeasible(m) => assert!(m.len() > 20, "{what}: unclear error `{msg}`"),
-                Error::Io(_) => panic!("{what}: {msg}"),
-            }
-            eprintln!("{what}: clear error: {msg}");
+        (Expect::Numerical(needle), Err(Error::Numerical(m))) | (Expect::Infeasible(needle), Err(Error::Infeasible(m))) if m.contains(needle) => {
+            eprintln!("{what}: error as expected: {m}");
             None
+        }
+        (expect @ (Expect::Numerical(_) | Expect::Infeasible(_)), other) => {
+            panic!("{what}: expected {expect:?}, got {:?}", other.map(|d| d.gamma))
         }
     }
 }
@@ -121,7 +127,7 @@ fn bad_scalar_parameters_are_named() {
                 (-INF, Reject(&["h"])),
                 (0.0, Reject(&["h"])),
                 (-1.0, Reject(&["h"])),
-                (1e300, VerifiedOrClear),
+                (1e300, Infeasible(RANK)),
                 (1e-300, Reject(&["h", "L"])),
             ],
         ),
@@ -147,7 +153,7 @@ fn bad_scalar_parameters_are_named() {
                 (-INF, Reject(&["r"])),
                 (0.0, Verified),
                 (-1.0, Reject(&["r"])),
-                (1e300, VerifiedOrClear),
+                (1e300, Infeasible(NO_CONTROLLER)),
             ],
         ),
         (
@@ -173,7 +179,7 @@ fn bad_scalar_parameters_are_named() {
                 (-INF, Reject(&["a1"])),
                 (0.0, Verified),
                 (-1.0, Reject(&["a1"])),
-                (1e300, VerifiedOrClear),
+                (1e300, Infeasible(NO_CONTROLLER)),
             ],
         ),
         (
@@ -185,7 +191,7 @@ fn bad_scalar_parameters_are_named() {
                 (-INF, Reject(&["a2"])),
                 (0.0, Verified),
                 (-1.0, Reject(&["a2"])),
-                (1e300, VerifiedOrClear),
+                (1e300, Infeasible(NO_CONTROLLER)),
             ],
         ),
     ];
@@ -233,7 +239,7 @@ fn bad_design_options_are_named() {
         (
             "N",
             |o, x| o.n = x as usize,
-            &[(0.0, Reject(&["N"])), (5000.0, Reject(&["N"])), (1e300, Reject(&["N"])), (1.0, VerifiedOrClear), (2.0, Verified)],
+            &[(0.0, Reject(&["N"])), (5000.0, Reject(&["N"])), (1e300, Reject(&["N"])), (1.0, Infeasible(RANK)), (2.0, Verified)],
         ),
         ("m", |o, x| o.m = x as usize, &[(9.0, Reject(&["m"])), (1e300, Reject(&["m"])), (1.0, Verified)]),
         ("fine_n", |o, x| o.fine_n = x as usize, &[(5000.0, Reject(&["fine_n"])), (1e300, Reject(&["fine_n"])), (16.0, Verified)]),
@@ -283,11 +289,21 @@ fn bad_filters_are_named() {
             ("marginal 1/s".into(), tf2(vec![1.0], vec![1.0, 0.0], what), Reject(me)),
             ("oscillator 1/(s^2+1)".into(), tf2(vec![1.0], vec![1.0, 0.0, 1.0], what), Reject(me)),
             ("2x1".into(), Ss::from_tf_diag(&Tf::new(vec![1.0], vec![1.0, 1.0]), 1, what).unwrap(), Reject(me)),
-            ("huge gain 1e300/(s+1)".into(), tf2(vec![1e300], vec![1.0, 1.0], what), VerifiedOrClear),
-            ("tiny pole 1/(1e-300 s+1)".into(), tf2(vec![1.0], vec![1e-300, 1.0], what), VerifiedOrClear),
-            ("subnormal leading coefficient".into(), tf2(vec![1.0], vec![5e-324, 1.0], what), VerifiedOrClear),
-            // F = 0 leaves z = v - u with nothing to measure: gamma = ||W|| = 1, verified
-            ("zero gain 0/(s+1)".into(), tf2(vec![0.0], vec![1.0, 1.0], what), if *what == "F" { Verified } else { VerifiedOrClear }),
+            ("huge gain 1e300/(s+1)".into(), tf2(vec![1e300], vec![1.0, 1.0], what), Numerical(NON_FINITE)),
+            ("tiny pole 1/(1e-300 s+1)".into(), tf2(vec![1.0], vec![1e-300, 1.0], what), Numerical(NON_FINITE)),
+            ("subnormal leading coefficient".into(), tf2(vec![1.0], vec![5e-324, 1.0], what), Numerical(NON_FINITE)),
+            // F = 0 leaves z = v - u with nothing to measure: gamma = ||W|| = 1, verified; P = 0
+            // leaves u_d without effect on z (D12 = 0); W = 0 makes every gamma > 0 a bound
+            // the iteration cannot bracket
+            (
+                "zero gain 0/(s+1)".into(),
+                tf2(vec![0.0], vec![1.0, 1.0], what),
+                match *what {
+                    "F" => Verified,
+                    "P" => Infeasible(RANK),
+                    _ => Infeasible(NO_CONTROLLER),
+                },
+            ),
             ("feedthrough (s+2)/(s+1)".into(), tf2(vec![1.0, 2.0], vec![1.0, 1.0], what), if strict { Reject(&["W"]) } else { Verified }),
         ];
         for (label, s, expect) in cases {
@@ -306,11 +322,8 @@ fn numerical_edge_cases_give_verified_gamma_or_clear_error() {
     let base = RelayParams::preset(Pulse::Square);
     let o = DesignOptions { fine_n: 0, ..Default::default() };
     let g_ref = check(&base, &o, Verified, "preset, N = 16", lim).unwrap();
-    // very small eps: gamma is flat in eps
-    let g = check(&base, &DesignOptions { eps: 1e-9, ..o.clone() }, VerifiedOrClear, "eps = 1e-9", lim);
-    if let Some(g) = g {
-        assert!((g - g_ref).abs() <= 1e-3 * g_ref, "eps = 1e-9: gamma {g} vs {g_ref}");
-    }
+    // very small eps: the Riccati equations lose digits below about 1e-7 (README, known issues)
+    check(&base, &DesignOptions { eps: 1e-9, ..o.clone() }, Infeasible(NO_CONTROLLER), "eps = 1e-9", lim);
     // huge alpha = a1 a2 r = 1e6: gamma does not depend on alpha
     let mut p = base.clone();
     p.a2 = 1e6 / (p.a1 * p.r);
@@ -340,7 +353,8 @@ fn numerical_edge_cases_give_verified_gamma_or_clear_error() {
     // fast anti-alias filter and a tiny sampling period
     let mut p = base.clone();
     p.anti_alias = tf2(vec![1.0], vec![1e-9, 1.0], "F");
-    check(&p, &o, VerifiedOrClear, "F = 1/(1e-9 s + 1)", lim);
+    // (refused by the Riccati solver rather than designed: README, known issues)
+    check(&p, &o, Infeasible(NO_CONTROLLER), "F = 1/(1e-9 s + 1)", lim);
     let mut p = base.clone();
     p.h = 1e-6;
     p.l = 1e-6;

@@ -37,8 +37,9 @@ fn exact_gamma_is_the_limit_of_the_fsfh_gammas() {
         let (d1, d2) = (g[1] - g[0], g[2] - g[1]);
         let ratio = d1 / d2;
         let limit = g[2] + d2 / (ratio - 1.0);
-        // measured: 8.6e-7 (square), 4.2e-5 (RRC)
-        assert!((limit / e.gamma - 1.0).abs() < 1e-4, "{pulse:?}: FSFH limit {limit} (order {:.2}) vs exact {}", ratio.log2(), e.gamma);
+        // measured: 8.6e-7 (square), 4.2e-5 (RRC); README: 9e-7 and 4e-5
+        let bound = if pulse == Pulse::Square { 3e-6 } else { 1e-4 };
+        assert!((limit / e.gamma - 1.0).abs() < bound, "{pulse:?}: FSFH limit {limit} (order {:.2}) vs exact {}", ratio.log2(), e.gamma);
         for d in &fsfh {
             let sd = d.sampled_data_hinf.unwrap();
             assert!(e.gamma <= sd * (1.0 + TOL), "{pulse:?} N = {}: exact gamma {} above the FSFH canceller's exact norm {sd}", d.options.n, e.gamma);
@@ -85,10 +86,12 @@ fn bad_inputs_name_the_cause() {
     // gamma is flat between 1e-4 and 1e-5 (measured 5.0e-6 square, 6e-8 RRC)
     let e = design_preset(Pulse::Square, 2000.0, &DesignOptions { eps: 1e-6, ..exact_opts() }).unwrap_err().to_string();
     assert!(e.contains("`eps`") && e.contains("below 1e-5") && e.contains("Riccati"), "{e}");
-    for pulse in [Pulse::Square, Pulse::Rrc] {
+    // README: gamma 0.2678982 (square) / 0.0466713 (RRC) at the default eps = 1e-4
+    for (pulse, readme) in [(Pulse::Square, 0.2678982), (Pulse::Rrc, 0.0466713)] {
         let g: Vec<f64> =
             [1e-4, 1e-5].iter().map(|&eps| design_preset(pulse, 2000.0, &DesignOptions { eps, ..exact_opts() }).unwrap().gamma).collect();
         assert!((g[1] / g[0] - 1.0).abs() < 2e-5, "{pulse:?}: gamma {g:?} not flat in eps");
+        assert!((g[0] - readme).abs() <= 0.5e-7, "{pulse:?}: gamma {g:?}, README {readme}");
     }
     // gamma at or below the intersample bound: no sampled controller can reach it
     let p = SampledDataPlant::relay_youla_plant(&RelayParams::preset(Pulse::Square), 0).unwrap();
