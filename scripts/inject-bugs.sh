@@ -5,8 +5,10 @@
 #   bash scripts/inject-bugs.sh                 # every bug, every suite
 #   bash scripts/inject-bugs.sh d11 advance     # some bugs (ids below)
 #   SUITES="rust python" bash scripts/inject-bugs.sh eps
+#   RUST_TESTS="--lib --test sim_events" SUITES=rust bash scripts/inject-bugs.sh advance
 #
-# Suites: rust    cargo test --release (unit and integration tests of the main crate)
+# Suites: rust    cargo test --release (unit and integration tests of the main crate; RUST_TESTS
+#                 selects cargo test targets, e.g. "--lib --test design_core", default all of them)
 #         python  the FMUs rebuilt, then pytest tests/python (slycot and FMPy cross-checks)
 #         rustfmi the rust-fmi importer tests (tests/rust-fmi)
 # The copy lives in $INJECT_DIR/tree (default /var/tmp/sdrelay-inject-$USER), with its own target dir
@@ -64,8 +66,9 @@ mkdir -p "$SCRATCH/pristine"
 # --- the suites; each appends the names of its failing tests to $1 (one per line)
 run_rust() {
   local log="$2.rust.log"
-  if ! cargo test --release --no-run >"$log" 2>&1; then echo "BUILD-FAILED(rust)" >>"$1"; return; fi
-  cargo test --release --no-fail-fast >>"$log" 2>&1 || true
+  local sel; read -ra sel <<<"${RUST_TESTS:-}"
+  if ! cargo test --release "${sel[@]}" --no-run >"$log" 2>&1; then echo "BUILD-FAILED(rust)" >>"$1"; return; fi
+  cargo test --release "${sel[@]}" --no-fail-fast >>"$log" 2>&1 || true
   # "Running tests/x.rs (...)" then "test name ... FAILED"
   awk '/^ +Running /{bin=$2} /^test .* \.\.\. FAILED$/{sub(/^test /,""); sub(/ \.\.\. FAILED$/,""); print "rust " bin "::" $0}' "$log" >>"$1"
   grep -q "error: test failed\|test result: FAILED\|test result: ok" "$log" || echo "NO-RESULT(rust)" >>"$1"
