@@ -234,6 +234,23 @@ def test_paper_count_square_points_contain_the_ideal_value(paper):
             assert p["lo"] <= p["ideal"] <= p["hi"], (s, db)
 
 
+def test_robust_tradeoff(paper, designs):
+    """README "Robust fixed canceller" (results/robust_tradeoff.csv of `sdrelay paper`, which does
+    not depend on the symbol count): at D = 10 % the fidelity gamma is 0.967 (square) / 0.968
+    (RRC) and the forward gain 27.8 / 29.8 dB lower; for RRC at D = 0.1 % gamma 0.0468 and
+    +0.03 dB, the nominal Q scaled down to that margin 0.60; the nominal RRC Q's gain near
+    Nyquist 8.25 (its peak, at theta = pi)."""
+    rows = {(r["pulse"], float(r["margin"])): r for r in paper["robust_tradeoff"]}
+    for pulse, gamma, loss in (("square", 0.967, -27.8), ("rrc", 0.968, -29.8)):
+        r = rows[(pulse, 0.1)]
+        assert (sig(float(r["fidelity_gamma"])), sig(float(r["forward_gain_db"]))) == (gamma, loss), r
+    r = rows[("rrc", 0.001)]
+    assert (sig(float(r["fidelity_gamma"])), round(float(r["forward_gain_db"]), 2), sig(float(r["scaled_nominal_gamma"]), 2)) == (0.0468, 0.03, 0.60), r
+    q = designs["rrc"]["internal_model"]["q"]
+    gains = [np.linalg.svd(frequency_response(q, th), compute_uv=False)[0] for th in np.linspace(0, np.pi, 257)]
+    assert int(np.argmax(gains)) == 256 and sig(gains[-1]) == 8.25, max(gains)
+
+
 # --- stable ranges ------------------------------------------------------------------------
 
 Q0 = 0.7489293709192214  # the square design's Q = q0 I (test_square_q_is_the_constant_0749)
@@ -312,3 +329,48 @@ def test_exact_sampled_data_table(pulse, optimum, g16, n16, g256, n256):
     # the N = 256 RRC canceller is 6e-6 above the optimum (README)
     if pulse == "rrc":
         assert round(float(rows[256]["norm_rel_excess"]), 6) == 6e-6
+
+
+# --- the standard drift scenario (README "A real loop-back channel", seed 1, 1e6 symbols) ---
+
+
+def drift_run(pulse, canceller, *extra):
+    args = ("--pulse", pulse, "--ebn0", "6", "--a2", "2000", "--canceller", canceller, "--symbols", "1000000", "--seed", "1", "--json")
+    return sp.sdrelay_json("ber", *args, *extra)
+
+
+# pulse -> (BER, ci95, bits, tracking error, convergence blocks, frozen radius at the +2 % step)
+ADAPTIVE = {
+    "square": (2.436e-3, (2.34e-3, 2.54e-3), 920000, 3.5e-4, 177, 2.17),
+    "rrc": (2.558e-3, (2.46e-3, 2.66e-3), 946624, 5.3e-4, 119, 4.09),
+}
+# pulse -> (LMS BER, LMS guard events, LMS tracking error, ideal relay BER, the periods at which
+# the paper's fixed, Q = I, no canceller, robust D = 10 % and D = 30 % diverge)
+BASELINES = {
+    "square": (2.514e-3, 1, 5.0e-4, 2.370e-3, (14, 13, 8, 78, 1.65e5)),
+    "rrc": (3.761e-3, 4916, 4.5e5, 2.363e-3, (14, 17, 10, 120, 1.63e5)),
+}
+
+
+@pytest.mark.parametrize("pulse", ["square", "rrc"])
+def test_standard_drift_scenario_table(pulse):
+    """The README's table of the standard scenario for seed 1 (`sdrelay ber ... --drift standard
+    --symbols 1000000 --seed 1`): the adaptive canceller within 0.5 dB of the ideal relay
+    (target Q(sqrt(2 10^0.55)) = 3.862e-3), one guard event, 34 208 periods at reduced gain;
+    the LMS baseline, the fixed cancellers' divergence and the ideal relay."""
+    ber, ci, bits, track, blocks, rho = ADAPTIVE[pulse]
+    a = drift_run(pulse, "adaptive", "--drift", "standard")
+    assert (sig(a["ber"], 4), sig(a["ci95"][0]), sig(a["ci95"][1]), a["bits"]) == (ber, ci[0], ci[1], bits)
+    assert not a["diverged"] and a["guard_events"] == 1 and a["reduced_gain_periods"] == 34208
+    assert sig(a["tracking_error"], 2) == track and a["convergence_blocks"] == blocks
+    assert sig(a["max_frozen_spectral_radius"]) == rho
+    assert sig(norm.sf(math.sqrt(2 * 10**0.55)), 4) == 3.862e-3 and a["ber"] <= 3.862e-3
+    lms_ber, lms_guard, lms_track, ideal, diverge_at = BASELINES[pulse]
+    lms = drift_run(pulse, "lms", "--drift", "standard")
+    assert (sig(lms["ber"], 4), lms["guard_events"], sig(lms["tracking_error"], 2)) == (lms_ber, lms_guard, lms_track)
+    assert not lms["diverged"]
+    assert sig(drift_run(pulse, "ideal")["ber"], 4) == ideal
+    fixed = [("proposed",), ("discrete",), ("none",), ("robust", "--robust", "0.1"), ("robust", "--robust", "0.3")]
+    for (canceller, *extra), at in zip(fixed, diverge_at):
+        r = drift_run(pulse, canceller, *extra, "--drift", "standard")
+        assert r["diverged"] and sig(r["periods"]) == at, (canceller, extra, r["periods"])
