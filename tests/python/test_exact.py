@@ -1,7 +1,7 @@
 """The exact sampled-data norm that every `sdrelay design` reports (`sampled_data_hinf`), checked
 against re-liftings of the delivered canceller built here in Python (lifted_plant.py, scipy and
 SLICOT's AB13DD through slycot, no Rust): the re-lifted norms at N = 64, 128, 256, extrapolated
-(Richardson, order estimated from the three), must match it to 1e-5 relative.
+(Richardson, order estimated from the three), must match it to 1e-6 relative.
 
 Two liftings: the FSFH lifting with the error sampled every h/N (the design's own discretisation,
 built independently) for the square pulse; for RRC its samples cannot resolve the post filter's
@@ -63,7 +63,7 @@ def test_sampled_data_hinf_is_the_limit_of_reliftings(designs, pulse, lifting, m
         assert norms[2] <= exact * (1 + 1e-9), (norms, exact)
     limit, order = richardson(norms)
     # measured: 4e-10 (square, sampled error), 6e-9 / 3e-8 (FSFH held-input, square / RRC), 3e-7 / 7e-8 (exact)
-    assert abs(limit / exact - 1) < 1e-5, (pulse, lifting, method, norms, limit, order, exact)
+    assert abs(limit / exact - 1) < 1e-6, (pulse, lifting, method, norms, limit, order, exact)
 
 
 def test_exact_synthesis_is_below_every_fsfh_canceller(designs):
