@@ -70,6 +70,32 @@ def test_fmi2_description_is_generated_from_the_fmi3_one(name):
     assert os.path.getsize(fmu_path(name)) < 1.5e6
 
 
+# README "FMUs", sizes: 1.31 MB per FMI 3.0 FMU, 1.28 MB per FMI 2.0 FMU, 2.56 MB for the SSP,
+# binaries of 4.66 MB (fmi3) and 4.53 MB (fmi2); the FMUs of one standard differ by 0.35 %
+SIZE_TOL = 0.02
+
+
+def test_fmu_and_binary_sizes_are_the_readmes():
+    def near(size, mb):
+        return abs(size / (mb * 1e6) - 1) <= SIZE_TOL
+
+    def binary(fmu, platform):
+        with zipfile.ZipFile(fmu) as z:
+            (info,) = [i for i in z.infolist() if i.filename.startswith("binaries/%s/" % platform)]
+            return info.file_size
+
+    names3 = ["RelayStation", "RelayStationClocked", "Canceller", "RelayPlant"]
+    sizes = {n: os.path.getsize(fmu_path(n)) for n in names3}
+    sizes.update({n + " (2.0)": os.path.getsize(fmu2_path(n)) for n in NAMES2})
+    assert all(near(sizes[n], 1.31) for n in names3), sizes
+    assert all(near(sizes[n + " (2.0)"], 1.28) for n in NAMES2), sizes
+    assert near(os.path.getsize(os.path.join(fmu_dir(), "RelayStationSystem.ssp")), 2.56)
+    for n in names3:
+        assert near(binary(fmu_path(n), "x86_64-linux"), 4.66), n
+    for n in NAMES2:
+        assert near(binary(fmu2_path(n), "linux64"), 4.53), n
+
+
 def _header_functions(header, prefix):
     text = open(os.path.join(os.path.dirname(fmpy.__file__), "c-code", header)).read()
     return set(re.findall(r"^\s*%s_Export\s+\w+TYPE\s+(\w+);" % prefix.upper(), text, re.M))
