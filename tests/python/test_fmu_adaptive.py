@@ -57,8 +57,9 @@ def run_station(unp, v, scale, phase, params, outputs=("ud_I", "ud_Q", "u_I", "u
 
 
 def test_robust_canceller_gamma_is_the_librarys(station):
-    """canceller = robust with robust_margin D runs the library's robust design (--robust D)."""
-    for margin in (0.1, 0.05):
+    """canceller = robust with robust_margin D runs the library's robust design (--robust D):
+    gamma 0.98331 at D = 0.1 and 0.96641 at D = 0.05 (fmu-src/README.md)."""
+    for margin, readme in ((0.1, 0.98331), (0.05, 0.96641)):
         f = station.slave("robust")
         f.instantiate()
         try:
@@ -70,6 +71,7 @@ def test_robust_canceller_gamma_is_the_librarys(station):
             f.freeInstance()
         lib = sdrelay.design(pulse="square", robust=margin, fine_n=0)
         assert abs(gamma - lib.gamma) <= 1e-12 * lib.gamma, (margin, gamma, lib.gamma)
+        assert round(gamma, 5) == readme, (margin, gamma)
         assert gamma > sdrelay.design(pulse="square", fine_n=0).gamma  # robustness costs fidelity
 
 
