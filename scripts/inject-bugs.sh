@@ -5,8 +5,10 @@
 #   bash scripts/inject-bugs.sh                 # every bug, every suite
 #   bash scripts/inject-bugs.sh d11 advance     # some bugs (ids below)
 #   SUITES="rust python" bash scripts/inject-bugs.sh eps
+#   RUST_TESTS="--lib --test sim_events" SUITES=rust bash scripts/inject-bugs.sh advance
 #
-# Suites: rust    cargo test --release (unit and integration tests of the main crate)
+# Suites: rust    cargo test --release (unit and integration tests of the main crate; RUST_TESTS
+#                 selects cargo test targets, e.g. "--lib --test design_core", default all of them)
 #         python  the FMUs rebuilt, then pytest tests/python (slycot and FMPy cross-checks)
 #         rustfmi the rust-fmi importer tests (tests/rust-fmi)
 # The copy lives in $INJECT_DIR/tree (default /var/tmp/sdrelay-inject-$USER), with its own target dir
@@ -33,7 +35,7 @@ done
 # id | file | perl substitution (applied with -0pi) | what the bug is
 BUGS=(
   'd11|src/lifting.rs|s/(let \(c1x, d11, d12\) = split\(&c1\);)/$1 let d11 = la::scale(-1.0, &d11);/|sign of the whole lifted D11 flipped'
-  'sim-alpha|src/sim/analog.rs|s/let gain = la::scale\(p\.alpha\(\), &p\.a_l\(\)\);/let gain = la::scale(p.alpha() * 1.001, &p.a_l());/|simulator alpha x 1.001'
+  'sim-alpha|src/sim/analog.rs|s/(let gains: Vec<M> = p\.loop_back\(\)\.into_iter\(\)\.map\(\x7c\(_, g\)\x7c )g\)/$1la::scale(1.001, \&g))/|simulator alpha x 1.001 (every loop gain of the static simulator)'
   'eps-ignored|src/design.rs|s/, opts\.eps\)/, 1e-4)/g|--eps ignored by the design (fixed 1e-4)'
   'ci-level|src/ber.rs|s/clopper_pearson\(errors, res\.bits, 0\.95\)/clopper_pearson(errors, res.bits, 0.99)/|Clopper-Pearson level 0.95 -> 0.99'
   'al-transposed|src/plant.rs|s/vec!\[c, s\], vec!\[-s, c\]/vec![c, -s], vec![s, c]/|A_L transposed'
@@ -64,8 +66,9 @@ mkdir -p "$SCRATCH/pristine"
 # --- the suites; each appends the names of its failing tests to $1 (one per line)
 run_rust() {
   local log="$2.rust.log"
-  if ! cargo test --release --no-run >"$log" 2>&1; then echo "BUILD-FAILED(rust)" >>"$1"; return; fi
-  cargo test --release --no-fail-fast >>"$log" 2>&1 || true
+  local sel; read -ra sel <<<"${RUST_TESTS:-}"
+  if ! cargo test --release "${sel[@]}" --no-run >"$log" 2>&1; then echo "BUILD-FAILED(rust)" >>"$1"; return; fi
+  cargo test --release "${sel[@]}" --no-fail-fast >>"$log" 2>&1 || true
   # "Running tests/x.rs (...)" then "test name ... FAILED"
   awk '/^ +Running /{bin=$2} /^test .* \.\.\. FAILED$/{sub(/^test /,""); sub(/ \.\.\. FAILED$/,""); print "rust " bin "::" $0}' "$log" >>"$1"
   grep -q "error: test failed\|test result: FAILED\|test result: ok" "$log" || echo "NO-RESULT(rust)" >>"$1"
