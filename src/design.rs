@@ -585,3 +585,169 @@ impl DesignRecord {
         RelayParams::from_data(&self.parameters.relay)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hinf::synthesis::tests::closed_loop;
+    use crate::plant::MAX_LIFTING;
+
+    /// The eps noise channel appended to w as the module documents (ny columns: zero in B1 and
+    /// D11, eps I in D21), built here rather than by `regularized`.
+    fn with_eps_channel(p: &GenPlant, eps: f64) -> GenPlant {
+        let ny = p.n_y();
+        let mut r = p.clone();
+        r.b1 = la::hcat(&[&p.b1, &la::zeros(p.order(), ny)]);
+        r.d11 = la::hcat(&[&p.d11, &la::zeros(p.n_z(), ny)]);
+        r.d21 = la::hcat(&[&p.d21, &la::scale(eps, &la::eye(ny))]);
+        r
+    }
+
+    #[test]
+    fn method_names_are_the_cli_values() {
+        assert_eq!(Method::Fsfh.name(), "fsfh");
+        assert_eq!(Method::Exact.name(), "exact");
+        assert_eq!("fsfh".parse::<Method>().unwrap(), Method::Fsfh);
+        assert_eq!("exact".parse::<Method>().unwrap(), Method::Exact);
+        let e = "FSFH".parse::<Method>().unwrap_err().to_string();
+        assert!(e.contains("`method`") && e.contains("FSFH"), "{e}");
+    }
+
+    #[test]
+    fn validate_accepts_and_refuses_at_the_documented_bounds() {
+        let o = DesignOptions::default();
+        let accepted = [
+            DesignOptions { eps: 1.0, ..o.clone() },
+            DesignOptions { tol: 1e-12, ..o.clone() },
+            DesignOptions { tol: 0.1, ..o.clone() },
+            DesignOptions { grid_points: MAX_GRID_POINTS, ..o.clone() },
+            DesignOptions { robust: 0.999, ..o.clone() },
+            DesignOptions { method: Method::Exact, ..o.clone() },
+            DesignOptions { fine_n: MAX_LIFTING, ..o.clone() },
+        ];
+        for a in &accepted {
+            a.validate().unwrap_or_else(|e| panic!("{a:?}: {e}"));
+        }
+        let refused = [
+            ("`eps`", DesignOptions { eps: 0.0, ..o.clone() }),
+            ("`eps`", DesignOptions { eps: 1.0 + 1e-12, ..o.clone() }),
+            ("`eps`", DesignOptions { eps: f64::NAN, ..o.clone() }),
+            ("`tol`", DesignOptions { tol: 0.99e-12, ..o.clone() }),
+            ("`tol`", DesignOptions { tol: 0.1 + 1e-12, ..o.clone() }),
+            ("`tol`", DesignOptions { tol: f64::INFINITY, ..o.clone() }),
+            ("`grid_points`", DesignOptions { grid_points: MAX_GRID_POINTS + 1, ..o.clone() }),
+            ("`robust`", DesignOptions { robust: 1.0, ..o.clone() }),
+            ("`robust`", DesignOptions { robust: -1e-12, ..o.clone() }),
+            ("`method`", DesignOptions { method: Method::Exact, robust: 0.1, ..o.clone() }),
+            ("`fine_n`", DesignOptions { fine_n: MAX_LIFTING + 1, ..o.clone() }),
+        ];
+        for (name, r) in &refused {
+            let e = r.validate().unwrap_err().to_string();
+            assert!(e.contains(name), "{r:?}: expected {name} in `{e}`");
+        }
+    }
+
+    /// The gamma iteration (bracket search, growing steps, bisection) at N = 2 on the paper's
+    /// square-pulse relay against a plain bisection of the central controller on the Youla
+    /// plant, regularised here as the module documents (w gets the ny columns of eps I in D21):
+    /// the two optima agree to the tolerance, the delivered K closes the true lifted loop stably
+    /// and the Youla loop's peak (both loops built by the synthesis tests, not by `close_loop`)
+    /// lies below gamma (1 + tol). The record states the timings in milliseconds.
+    #[test]
+    fn gamma_iteration_matches_a_plain_bisection() {
+        let params = RelayParams::preset(Pulse::Square);
+        let opts = DesignOptions { n: 2, tol: 1e-6, ..Default::default() };
+        let mut d = design_core(&params, &opts, None, None).unwrap();
+        assert!(d.gamma_infeasible < d.gamma && d.gamma <= d.gamma_infeasible * (1.0 + opts.tol), "{} {}", d.gamma_infeasible, d.gamma);
+
+        let youla = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, 0).unwrap();
+        let p = youla.plant.restrict(&youla.states_without_loop_back());
+        let r = with_eps_channel(&p, opts.eps);
+        let fi = FullInfoProblem::new(&r.a, &r.b1, &r.b2, &r.c1, &r.d11, &r.d12).unwrap();
+        let feasible = |g: f64| central_controller(&r, &fi, g).unwrap().is_some();
+        let (mut lo, mut hi) = (0.0, 1.0);
+        while !feasible(hi) {
+            hi *= 2.0;
+        }
+        while hi - lo > 1e-7 * hi {
+            let mid = 0.5 * (lo + hi);
+            if feasible(mid) {
+                hi = mid
+            } else {
+                lo = mid
+            }
+        }
+        assert!((d.gamma - hi).abs() <= 2e-6 * hi, "gamma {} vs plain bisection {hi}", d.gamma);
+
+        let true_reg = with_eps_channel(&lift(&params, opts.n, 0).unwrap().plant, opts.eps);
+        let (radius, true_peak) = closed_loop(&true_reg, &d.controller);
+        assert!(radius < 1.0 && (radius - d.spectral_radius).abs() < 1e-9, "radius {radius} vs {}", d.spectral_radius);
+        let (youla_radius, youla_peak) = closed_loop(&r, &d.internal_model.q);
+        assert!(youla_radius < 1.0);
+        assert!(youla_peak <= d.gamma * (1.0 + opts.tol) && d.closed_loop_hinf >= youla_peak, "{youla_peak} {}", d.closed_loop_hinf);
+        // the same transfer function, whatever the loop-back (up to the alpha-sized cancellation)
+        assert!((true_peak - youla_peak).abs() < 1e-8 * youla_peak, "{true_peak} vs {youla_peak}");
+
+        // at most 20 doublings, 4 growing steps down (1e-2 * 4^k < 0.5) and a geometric
+        // bisection of a bracket of ratio at most 2^20 down to 1 + tol (log2(20 ln 2 / tol) < 24)
+        assert!((1..=48).contains(&d.iterations), "{} iterations", d.iterations);
+        // the cancellation costs digits but never all of them (measured 5.7e-14)
+        assert!(d.realization_deviation > 0.0 && d.realization_deviation < 3e-13, "{}", d.realization_deviation);
+
+        // the exact sampled-data norm of the delivered Q lies above its FSFH liftings, which
+        // increase towards it with differences shrinking like 1/N
+        let q = &d.internal_model.q;
+        let sd = sampled_data_hinf(&params, q, &opts, Some(d.closed_loop_hinf)).unwrap().unwrap();
+        let (l16, l32) = (lifted_norm(&params, q, 16, 0).unwrap(), lifted_norm(&params, q, 32, 0).unwrap());
+        // (measured: sd - l32 = 0.33 (l32 - l16), 9e-6)
+        assert!(l16 < l32 && l32 < sd && sd - l32 < l32 - l16, "{l16} {l32} {sd}");
+        assert_eq!(sampled_data_hinf(&params, q, &DesignOptions { m: 1, ..opts.clone() }, None).unwrap(), None);
+
+        d.timing = Timing {
+            iteration: Duration::from_millis(1500),
+            verification: Duration::from_millis(250),
+            fine_lifting: Duration::ZERO,
+            sampled_data: Duration::from_secs(2),
+        };
+        let t = d.record().time_ms.unwrap();
+        assert_eq!((t.iteration, t.verification, t.fine_lifting, t.sampled_data, t.total), (1500.0, 250.0, 0.0, 2000.0, 3750.0));
+    }
+
+    /// b(z) = 1/(z - 0.5) and a = b + 0.1: |a - b| / |b| = 0.1 |e^{i theta} - 0.5|, largest at
+    /// theta = pi (0.15), the last of the points on [0, pi]; relative to a instead,
+    /// 0.1 |z - 0.5| / |0.95 + 0.1 z|, largest at pi too (0.15 / 0.85).
+    #[test]
+    fn response_deviation_is_relative_to_the_second_system() {
+        let b = Dss { a: la::from_rows(&[vec![0.5]]), b: la::eye(1), c: la::eye(1), d: la::zeros(1, 1) };
+        let a = Dss { d: la::from_rows(&[vec![0.1]]), ..b.clone() };
+        for points in [2, 5] {
+            assert!((response_deviation(&a, &b, points).unwrap() - 0.15).abs() < 1e-15);
+            assert!((response_deviation(&b, &a, points).unwrap() - 0.15 / 0.85).abs() < 1e-15);
+        }
+    }
+
+    /// The exact optimum against FSFH figures of the same relay: it beats the exact norm of the
+    /// FSFH canceller (N = 2; the exact optimum beats every Q), and the FSFH liftings of its own
+    /// Q converge to its exact norm (N = 16, 32). The delivered K closes the true loop
+    /// stably (checked on a loop built by the synthesis tests).
+    #[test]
+    fn exact_design_lies_between_the_fsfh_optimum_and_its_exact_norm() {
+        let params = RelayParams::preset(Pulse::Square);
+        let opts = DesignOptions { n: 2, ..Default::default() };
+        let fsfh = design(&params, &opts).unwrap();
+        let fsfh_sd = fsfh.sampled_data_hinf.unwrap();
+        let exact = design(&params, &DesignOptions { method: Method::Exact, ..opts.clone() }).unwrap();
+        let tol = 1.0 + opts.tol;
+        assert!(exact.gamma < fsfh_sd, "{} {fsfh_sd}", exact.gamma);
+        let q = &exact.internal_model.q;
+        let (l16, l32, sd) = (lifted_norm(&params, q, 16, 0).unwrap(), lifted_norm(&params, q, 32, 0).unwrap(), exact.closed_loop_hinf);
+        // first order in 1/N: the error halves from N = 16 to 32 (measured 8.1e-3, 3.9e-3)
+        assert!((l32 - sd).abs() < 0.6 * (l16 - sd).abs(), "{l16} {l32} {sd}");
+        assert!(exact.gamma_infeasible < exact.gamma && exact.gamma <= exact.gamma_infeasible * tol);
+        assert_eq!(exact.sampled_data_hinf, Some(exact.closed_loop_hinf));
+        assert!(exact.closed_loop_hinf <= exact.gamma * tol && exact.fine_lifting_hinf.is_none());
+        let true_plant = with_eps_channel(&lift(&params, opts.n, 0).unwrap().plant, opts.eps);
+        let (radius, _) = closed_loop(&true_plant, &exact.controller);
+        assert!(radius < 1.0 && (radius - exact.spectral_radius).abs() < 1e-9, "{radius} {}", exact.spectral_radius);
+    }
+}

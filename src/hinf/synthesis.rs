@@ -190,3 +190,140 @@ pub fn central_controller(plant: &GenPlant, fi: &FullInfoProblem, gamma: f64) ->
     }
     Ok(Some(k))
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use nalgebra::{Complex, DMatrix};
+
+    type Na = DMatrix<f64>;
+    type Nc = DMatrix<Complex<f64>>;
+
+    fn na(m: &M) -> Na {
+        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
+    fn plant(
+        a: &[&[f64]],
+        b1: &[&[f64]],
+        b2: &[&[f64]],
+        c1: &[&[f64]],
+        d11: &[&[f64]],
+        d12: &[&[f64]],
+        c2: &[&[f64]],
+        d21: &[&[f64]],
+        d22: &[&[f64]],
+    ) -> GenPlant {
+        let m = |rows: &[&[f64]]| la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
+        GenPlant { a: m(a), b1: m(b1), b2: m(b2), c1: m(c1), c2: m(c2), d11: m(d11), d12: m(d12), d21: m(d21), d22: m(d22) }
+    }
+
+    /// The closed loop of `p` and `k`, built here with nalgebra (not by the crate): its spectral
+    /// radius (nalgebra's eigenvalues) and the largest singular value of T_zw(e^{i theta}) on
+    /// 4001 points of [0, pi] (a lower bound of its H-infinity norm).
+    pub(crate) fn closed_loop(p: &GenPlant, k: &Dss) -> (f64, f64) {
+        let (a, b1, b2, c1, c2) = (na(&p.a), na(&p.b1), na(&p.b2), na(&p.c1), na(&p.c2));
+        let (d11, d12, d21, d22) = (na(&p.d11), na(&p.d12), na(&p.d21), na(&p.d22));
+        let (ak, bk, ck, dk) = (na(&k.a), na(&k.b), na(&k.c), na(&k.d));
+        // u = S (Ck xk + Dk C2 x + Dk D21 w), S = (I - Dk D22)^{-1}; y = C2 x + D21 w + D22 u
+        let s = (Na::identity(b2.ncols(), b2.ncols()) - &dk * &d22).try_inverse().unwrap();
+        let (u_x, u_xk, u_w) = (&s * &dk * &c2, &s * &ck, &s * &dk * &d21);
+        let (y_x, y_xk, y_w) = (&c2 + &d22 * &u_x, &d22 * &u_xk, &d21 + &d22 * &u_w);
+        let (n, nk) = (a.nrows(), ak.nrows());
+        let mut acl = Na::zeros(n + nk, n + nk);
+        acl.view_mut((0, 0), (n, n)).copy_from(&(&a + &b2 * &u_x));
+        acl.view_mut((0, n), (n, nk)).copy_from(&(&b2 * &u_xk));
+        acl.view_mut((n, 0), (nk, n)).copy_from(&(&bk * &y_x));
+        acl.view_mut((n, n), (nk, nk)).copy_from(&(&ak + &bk * &y_xk));
+        let mut bcl = Na::zeros(n + nk, b1.ncols());
+        bcl.view_mut((0, 0), (n, b1.ncols())).copy_from(&(&b1 + &b2 * &u_w));
+        bcl.view_mut((n, 0), (nk, b1.ncols())).copy_from(&(&bk * &y_w));
+        let mut ccl = Na::zeros(c1.nrows(), n + nk);
+        ccl.view_mut((0, 0), (c1.nrows(), n)).copy_from(&(&c1 + &d12 * &u_x));
+        ccl.view_mut((0, n), (c1.nrows(), nk)).copy_from(&(&d12 * &u_xk));
+        let dcl = &d11 + &d12 * &u_w;
+        let radius = acl.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max);
+        let cx = |m: &Na| m.map(|x| Complex::new(x, 0.0));
+        let peak = (0..=4000)
+            .map(|i| {
+                let z = Complex::from_polar(1.0, std::f64::consts::PI * i as f64 / 4000.0);
+                let resolvent = Nc::identity(n + nk, n + nk) * z - cx(&acl);
+                let t = cx(&dcl) + cx(&ccl) * resolvent.lu().solve(&cx(&bcl)).unwrap();
+                t.singular_values().max()
+            })
+            .fold(0.0, f64::max);
+        (radius, peak)
+    }
+
+    fn controller(p: &GenPlant, gamma: f64) -> Option<Dss> {
+        let fi = FullInfoProblem::new(&p.a, &p.b1, &p.b2, &p.c1, &p.d11, &p.d12).unwrap();
+        central_controller(p, &fi, gamma).unwrap()
+    }
+
+    /// One-step prediction: z = w1 - u, while y sees w1 only through x(k+1) = 0.5 x(k) + w1(k)
+    /// (y = x + 0.3 v + 0.4 u). T_{z w1} = 1 - (strictly proper) is 1 at z = infinity, so by the
+    /// maximum modulus principle no causal controller beats gamma = 1, and u = 0 attains it: the
+    /// optimum is 1 exactly, though Parrott's floor of the constant part is 0.
+    #[test]
+    fn one_step_prediction_has_optimum_one() {
+        let p = plant(&[&[0.5]], &[&[1.0, 0.0]], &[&[0.0]], &[&[0.0]], &[&[1.0, 0.0]], &[&[-1.0]], &[&[1.0]], &[&[0.0, 0.3]], &[&[0.4]]);
+        let fi = FullInfoProblem::new(&p.a, &p.b1, &p.b2, &p.c1, &p.d11, &p.d12).unwrap();
+        assert_eq!(fi.gamma_floor(), 0.0);
+        assert!(controller(&p, 0.98).is_none());
+        for gamma in [1.02, 1.5, 4.0] {
+            let k = controller(&p, gamma).expect("gamma above the optimum 1");
+            let (radius, peak) = closed_loop(&p, &k);
+            assert!(radius < 1.0, "gamma {gamma}: closed loop radius {radius}");
+            assert!(peak < gamma, "gamma {gamma}: closed loop peak {peak}");
+        }
+    }
+
+    /// A generic 2-state plant (every matrix non-zero, D22 != 0, two error outputs and one
+    /// control: gamma has a floor). Parrott's floor in closed form: with n the unit vector
+    /// orthogonal to D12 = [1, 0.5]', it is |n' D11|. The central controller at each feasible
+    /// level, checked in a closed loop built here: stable and below its level.
+    #[test]
+    fn central_controller_attains_its_level_on_a_generic_plant() {
+        let p = plant(
+            &[&[0.6, 0.3], &[-0.2, 0.5]],
+            &[&[1.0, 0.0], &[0.3, 0.5]],
+            &[&[0.0], &[1.0]],
+            &[&[1.0, -0.5], &[0.2, 0.4]],
+            &[&[0.3, 0.2], &[0.5, -0.4]],
+            &[&[1.0], &[0.5]],
+            &[&[0.7, 1.0]],
+            &[&[0.2, 1.0]],
+            &[&[0.25]],
+        );
+        // n = [-0.5, 1] / sqrt(1.25): n' D11 = [0.35, -0.5] / sqrt(1.25)
+        let floor = ((0.35f64.powi(2) + 0.5f64.powi(2)) / 1.25).sqrt();
+        let fi = FullInfoProblem::new(&p.a, &p.b1, &p.b2, &p.c1, &p.d11, &p.d12).unwrap();
+        assert!((fi.gamma_floor() - floor).abs() < 1e-14 * floor, "floor {} vs {floor}", fi.gamma_floor());
+        assert!(fi.solve(floor).unwrap().is_none());
+        // u = 0 is a stabilizing controller (A is stable): its level is feasible
+        let zero = Dss { a: la::zeros(1, 1), b: la::zeros(1, 1), c: la::zeros(1, 1), d: la::zeros(1, 1) };
+        let (open_radius, open_peak) = closed_loop(&p, &zero);
+        assert!(open_radius < 1.0);
+        let (mut lo, mut hi) = (floor, 1.001 * open_peak);
+        assert!(controller(&p, hi).is_some());
+        while hi - lo > 1e-4 * hi {
+            let mid = 0.5 * (lo + hi);
+            if controller(&p, mid).is_some() {
+                hi = mid
+            } else {
+                lo = mid
+            }
+        }
+        assert!(hi < 0.9 * open_peak, "the optimum {hi} is no better than u = 0 ({open_peak})");
+        for gamma in [1.001 * hi, 1.1 * hi, 2.0 * open_peak] {
+            let k = controller(&p, gamma).expect("feasible");
+            let (radius, peak) = closed_loop(&p, &k);
+            assert!(radius < 1.0, "gamma {gamma}: closed loop radius {radius}");
+            assert!(peak < gamma, "gamma {gamma}: closed loop peak {peak}");
+        }
+        // near the optimum the central controller's loop is close to its level
+        let k = controller(&p, 1.001 * hi).unwrap();
+        assert!(closed_loop(&p, &k).1 > 0.95 * hi);
+        assert!(controller(&p, 0.999 * lo).is_none());
+    }
+}
