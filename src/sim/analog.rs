@@ -659,7 +659,55 @@ mod tests {
         d.set_delay(1, 3.75).unwrap();
         d.push([8.0, 0.0]);
         assert_eq!(d.at_offset(1, 0.5)[0], want(8.5 - 3.75));
+        // exactly the capacity (4 periods) fits
+        d.set_delay(1, 4.0).unwrap();
+        d.push([9.0, 0.0]);
+        assert_eq!(d.at_offset(1, 0.5)[0], want(9.5 - 4.0));
         let e = d.set_delay(2, 5.25).unwrap_err().to_string();
         assert!(e.contains("path 3 L") && e.contains("capacity"), "{e}");
+    }
+
+    /// The paper's square-pulse relay: F = I (static), P = diag(c_i / (0.001 s + 1)) (D_P = 0),
+    /// one delayed copy of P; x = [x_P; x_P,delayed]. Outputs in closed form: z = v - C_P x_P,
+    /// y with gains G = v + G C_P x_P,delayed, and the exact integral of a ramp v over a step,
+    /// v dt + slope dt^2 / 2.
+    #[test]
+    fn outputs_and_input_integrals_in_closed_form() {
+        let p = RelayParams::preset(Pulse::Square);
+        let mut a = AnalogRelay::new(&p).unwrap();
+        let (c0, c1) = (p.post.c[(0, 0)], p.post.c[(1, 1)]);
+        let x = [0.3, -0.2, 0.5, 0.7];
+        let z = a.z(&x, [1.0, -2.0], [9.0, 9.0]);
+        assert!((z[0] - (1.0 - c0 * 0.3)).abs() < 1e-15 && (z[1] - (-2.0 + c1 * 0.2)).abs() < 1e-15, "{z:?}");
+        let l = [c0 * 0.5, c1 * 0.7];
+        let y = a.y_with_gains(&x, [1.0, -2.0], &[[9.0, 9.0]], &[[[1.0, 2.0], [3.0, 4.0]]]);
+        let want = [1.0 + l[0] + 2.0 * l[1], -2.0 + 3.0 * l[0] + 4.0 * l[1]];
+        assert!((y[0] - want[0]).abs() < 1e-15 && (y[1] - want[1]).abs() < 1e-15, "{y:?} vs {want:?}");
+        let inp = AnalogInput { v: [1.0, 2.0], v_slope: [3.0, -1.0], ..Default::default() };
+        let mut x = x.to_vec();
+        let int = a.step(&mut x, 0.25, &inp).unwrap();
+        assert_eq!(int.v, [0.25 + 3.0 * 0.03125, 0.5 - 0.03125]);
+        // one cached step: 8 bytes an entry, at least the two fused matrices of `apply_z`'s
+        // documented sizes, (n + 2) x (n + 6 + 2D) and (n + 2) x (n + 4 + 2D), n = 4, D = 1
+        let bytes = a.cache_bytes();
+        assert!(bytes % 8 == 0 && bytes >= 8 * 6 * (12 + 10), "{bytes} bytes");
+    }
+
+    #[test]
+    fn bad_filters_and_gains_are_refused() {
+        let unstable = Ss::new(la::scale(0.5, &la::eye(2)), la::eye(2), la::eye(2), la::zeros(2, 2), "test").unwrap();
+        let p = RelayParams::preset(Pulse::Square);
+        for (name, q) in [("`P`", RelayParams { post: unstable.clone(), ..p.clone() }), ("`F`", RelayParams { anti_alias: unstable, ..p.clone() })] {
+            let e = AnalogRelay::new(&q).err().expect("an unstable filter is refused").to_string();
+            assert!(e.contains(name), "{e}");
+        }
+        let mut a = AnalogRelay::new(&p).unwrap();
+        let mut nan = la::eye(2);
+        nan[(1, 0)] = f64::NAN;
+        for gains in [vec![nan], vec![la::zeros(2, 3)], vec![la::eye(2), la::eye(2)]] {
+            let e = a.set_gains(&gains).unwrap_err().to_string();
+            assert!(e.contains("`gains`"), "{e}");
+        }
+        a.set_gains(&[la::scale(2.0, &la::eye(2))]).unwrap();
     }
 }
