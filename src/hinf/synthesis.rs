@@ -203,19 +203,10 @@ pub(crate) mod tests {
         Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
     }
 
-    fn plant(
-        a: &[&[f64]],
-        b1: &[&[f64]],
-        b2: &[&[f64]],
-        c1: &[&[f64]],
-        d11: &[&[f64]],
-        d12: &[&[f64]],
-        c2: &[&[f64]],
-        d21: &[&[f64]],
-        d22: &[&[f64]],
-    ) -> GenPlant {
-        let m = |rows: &[&[f64]]| la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
-        GenPlant { a: m(a), b1: m(b1), b2: m(b2), c1: m(c1), c2: m(c2), d11: m(d11), d12: m(d12), d21: m(d21), d22: m(d22) }
+    /// [A, B1, B2, C1, D11, D12, C2, D21, D22], each by rows.
+    fn plant(blocks: [&[&[f64]]; 9]) -> GenPlant {
+        let [a, b1, b2, c1, d11, d12, c2, d21, d22] = blocks.map(|rows| la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>()));
+        GenPlant { a, b1, b2, c1, c2, d11, d12, d21, d22 }
     }
 
     /// The closed loop of `p` and `k`, built here with nalgebra (not by the crate): its spectral
@@ -266,7 +257,7 @@ pub(crate) mod tests {
     /// optimum is 1 exactly, though Parrott's floor of the constant part is 0.
     #[test]
     fn one_step_prediction_has_optimum_one() {
-        let p = plant(&[&[0.5]], &[&[1.0, 0.0]], &[&[0.0]], &[&[0.0]], &[&[1.0, 0.0]], &[&[-1.0]], &[&[1.0]], &[&[0.0, 0.3]], &[&[0.4]]);
+        let p = plant([&[&[0.5]], &[&[1.0, 0.0]], &[&[0.0]], &[&[0.0]], &[&[1.0, 0.0]], &[&[-1.0]], &[&[1.0]], &[&[0.0, 0.3]], &[&[0.4]]]);
         let fi = FullInfoProblem::new(&p.a, &p.b1, &p.b2, &p.c1, &p.d11, &p.d12).unwrap();
         assert_eq!(fi.gamma_floor(), 0.0);
         assert!(controller(&p, 0.98).is_none());
@@ -284,7 +275,7 @@ pub(crate) mod tests {
     /// level, checked in a closed loop built here: stable and below its level.
     #[test]
     fn central_controller_attains_its_level_on_a_generic_plant() {
-        let p = plant(
+        let p = plant([
             &[&[0.6, 0.3], &[-0.2, 0.5]],
             &[&[1.0, 0.0], &[0.3, 0.5]],
             &[&[0.0], &[1.0]],
@@ -294,7 +285,7 @@ pub(crate) mod tests {
             &[&[0.7, 1.0]],
             &[&[0.2, 1.0]],
             &[&[0.25]],
-        );
+        ]);
         // n = [-0.5, 1] / sqrt(1.25): n' D11 = [0.35, -0.5] / sqrt(1.25)
         let floor = ((0.35f64.powi(2) + 0.5f64.powi(2)) / 1.25).sqrt();
         let fi = FullInfoProblem::new(&p.a, &p.b1, &p.b2, &p.c1, &p.d11, &p.d12).unwrap();

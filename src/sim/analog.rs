@@ -690,7 +690,7 @@ mod tests {
         // one cached step: 8 bytes an entry, at least the two fused matrices of `apply_z`'s
         // documented sizes, (n + 2) x (n + 6 + 2D) and (n + 2) x (n + 4 + 2D), n = 4, D = 1
         let bytes = a.cache_bytes();
-        assert!(bytes % 8 == 0 && bytes >= 8 * 6 * (12 + 10), "{bytes} bytes");
+        assert!(bytes.is_multiple_of(8) && bytes >= 8 * 6 * (12 + 10), "{bytes} bytes");
     }
 
     #[test]
@@ -698,7 +698,8 @@ mod tests {
         let unstable = Ss::new(la::scale(0.5, &la::eye(2)), la::eye(2), la::eye(2), la::zeros(2, 2), "test").unwrap();
         let p = RelayParams::preset(Pulse::Square);
         for (name, q) in [("`P`", RelayParams { post: unstable.clone(), ..p.clone() }), ("`F`", RelayParams { anti_alias: unstable, ..p.clone() })] {
-            let e = AnalogRelay::new(&q).err().expect("an unstable filter is refused").to_string();
+            let Err(e) = AnalogRelay::new(&q) else { panic!("an unstable {name} is refused") };
+            let e = e.to_string();
             assert!(e.contains(name), "{e}");
         }
         let mut a = AnalogRelay::new(&p).unwrap();

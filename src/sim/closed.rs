@@ -945,6 +945,35 @@ mod tests {
         Grids { v_per_period: 1, rx_per_period: 1 }
     }
 
+    /// The names the BER report's series carry (experiments/plot.rs styles the series by them).
+    #[test]
+    fn canceller_names_are_the_reported_ones() {
+        assert_eq!(Canceller::Bypass.name(), "ideal relay (u = v)");
+        assert_eq!(Canceller::Forward.name(), "no canceller");
+        let k = Dss { a: la::zeros(1, 1), b: la::zeros(1, 2), c: la::zeros(2, 1), d: la::eye(2) };
+        assert_eq!(Canceller::Filter(k.clone()).name(), "canceller K(z)");
+        assert_eq!(Canceller::InternalModel { q: k.clone(), g22: k }.name(), "canceller (internal model)");
+    }
+
+    /// Q = 1/(z - 0.5) + 0.5 and G22 = 1/(z - 0.3) + 0.2 on each channel (D_G != 0): the
+    /// realisation's response against K = Q / (1 + G Q) in complex arithmetic, to 1e-14.
+    #[test]
+    fn internal_model_as_k_is_q_through_the_model() {
+        let first_order = |pole: f64, d: f64| Dss { a: la::scale(pole, &la::eye(2)), b: la::eye(2), c: la::eye(2), d: la::scale(d, &la::eye(2)) };
+        let k = internal_model_as_k(&first_order(0.5, 0.5), &first_order(0.3, 0.2)).unwrap();
+        for theta in [0.0, 0.7, 2.0, std::f64::consts::PI] {
+            let z = nalgebra::Complex::from_polar(1.0, theta);
+            let (q, g) = (1.0 / (z - 0.5) + 0.5, 1.0 / (z - 0.3) + 0.2);
+            let want = q / (1.0 + g * q);
+            let r = k.freq_response(theta).unwrap();
+            for (i, j) in [(0, 0), (1, 1), (0, 1)] {
+                let w = if i == j { want } else { nalgebra::Complex::new(0.0, 0.0) };
+                let got = nalgebra::Complex::new(r[(i, j)].re, r[(i, j)].im);
+                assert!((got - w).norm() < 1e-14, "theta {theta} ({i}, {j}): {got} vs {w}");
+            }
+        }
+    }
+
     #[test]
     fn no_canceller_at_paper_gain_is_unstable() {
         let p = RelayParams::preset(Pulse::Square);
