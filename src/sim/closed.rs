@@ -999,6 +999,9 @@ mod tests {
             let want = v[i][0] - (v[i][0] - v[i - 1][0]) * 1e-3;
             assert!((out[i][0] - want).abs() < 1e-9, "{i}: {} vs {want}", out[i][0]);
         }
+        // the fast period map is documented for a sim that has not run yet, and never for the ideal relay
+        assert!(!sim.enable_fast().unwrap());
+        assert!(!LoopSim::new(&p, &Canceller::Bypass, grids()).unwrap().enable_fast().unwrap());
     }
 
     #[test]

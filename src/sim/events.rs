@@ -395,6 +395,18 @@ mod tests {
     use super::*;
     use crate::plant::Pulse;
 
+    /// One gain per path of `RelayParams::paths` (the paper's relay: one path).
+    #[test]
+    fn path_gains_are_one_per_path() {
+        let p = RelayParams::preset(Pulse::Square);
+        let mut ev = EventLoop::new(&p, None, 0.0, false).unwrap();
+        for gains in [vec![], vec![crate::linalg::eye(2), crate::linalg::eye(2)]] {
+            let e = ev.set_path_gains(&gains).unwrap_err().to_string();
+            assert!(e.contains("`gains`") && e.contains("need 1 path gains"), "{e}");
+        }
+        ev.set_path_gains(&[crate::linalg::scale(300.0, &crate::linalg::eye(2))]).unwrap();
+    }
+
     #[test]
     fn unaligned_steps_cancel_the_fractional_loop_back_exactly() {
         // the ideal canceller gives u_d[n] = v(n h) only if the loop-back (L = 1.25 h, A_L a
