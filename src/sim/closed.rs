@@ -1022,4 +1022,40 @@ mod tests {
         }
         assert!(ys[0].abs() < 1e-12 && ys[1].abs() < 1e-12 && (ys[2] - 300.0).abs() < 1e-9 && ys[3].abs() < 1e-9, "{ys:?}");
     }
+
+    /// The RK4 baseline of the benchmark (`run_fixed_step`) on the loop of
+    /// `sample_inverse_is_stable_and_reproduces_samples` (Q = I with the exact G22: u_d = v):
+    /// its terminal integrals against the exact simulator's (matrix exponentials, another
+    /// method) to RK4's error at 400 steps a period, and against the closed form there; a
+    /// bounded run is not reported diverged, a diverging one is, at the period the exact run names.
+    #[test]
+    fn fixed_step_rk4_baseline_matches_the_exact_loop() {
+        let p = RelayParams::preset(Pulse::Square);
+        let k = Canceller::sample_inverse(&p).unwrap();
+        let v: Vec<[f64; 2]> = (0..60).map(|i| [(i as f64 * 0.37).sin(), (i as f64 * 0.11).cos()]).collect();
+        let w = Waveform { per_period: 1, start: &v, slope: &[] };
+        let (mut exact, mut rk4) = (vec![], vec![]);
+        LoopSim::new(&p, &k, grids()).unwrap().run(&w, &mut exact).unwrap();
+        let mut sim = LoopSim::new(&p, &k, grids()).unwrap();
+        assert!(matches!(sim.run_fixed_step(&w, &mut rk4, 400).unwrap(), RunStatus::Ok));
+        assert_eq!(rk4.len(), exact.len());
+        let dev = exact.iter().zip(&rk4).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max);
+        // measured 8.6e-12
+        assert!(dev < 5e-11, "max |exact - RK4| = {dev:e}");
+        for i in 1..60 {
+            let want = v[i][0] - (v[i][0] - v[i - 1][0]) * 1e-3;
+            assert!((rk4[i][0] - want).abs() < 1e-9, "{i}: {} vs {want}", rk4[i][0]);
+        }
+        // without a canceller the loop grows as sqrt(300)^n: both report the same period
+        let (mut sims, mut outs) =
+            ([LoopSim::new(&p, &Canceller::Forward, grids()).unwrap(), LoopSim::new(&p, &Canceller::Forward, grids()).unwrap()], [vec![], vec![]]);
+        let long: Vec<[f64; 2]> = (0..200).map(|_| [1.0, 0.0]).collect();
+        let wl = Waveform { per_period: 1, start: &long, slope: &[] };
+        let a = sims[0].run(&wl, &mut outs[0]).unwrap().clone();
+        let b = sims[1].run_fixed_step(&wl, &mut outs[1], 400).unwrap().clone();
+        match (a, b) {
+            (RunStatus::Diverged { period: pa, .. }, RunStatus::Diverged { period: pb, .. }) => assert_eq!(pa, pb),
+            other => panic!("both runs must report the divergence: {other:?}"),
+        }
+    }
 }
