@@ -1058,4 +1058,72 @@ mod tests {
             other => panic!("both runs must report the divergence: {other:?}"),
         }
     }
+
+    /// The ideal relay's received bins (u = v, integrated over each terminal bin) for a
+    /// piecewise-linear v on a grid of 2 points a period and 3 terminal bins (cuts of both
+    /// grids interleave): against the trapezoid rule on h / 60, exact for a v linear between
+    /// the grid points of h / 2 and h / 3, with v evaluated from its definition.
+    #[test]
+    fn ideal_relay_integrates_a_piecewise_linear_v_over_unaligned_bins() {
+        let p = RelayParams::preset(Pulse::Square);
+        let (mv, mr, periods) = (2, 3, 5);
+        let start: Vec<[f64; 2]> = (0..mv * periods).map(|k| [(k as f64 * 0.9).sin(), 0.3 * k as f64 - 1.0]).collect();
+        let slope: Vec<[f64; 2]> = (0..mv * periods).map(|k| [(k as f64 * 0.4).cos(), 0.5 - 0.2 * k as f64]).collect();
+        let mut out = vec![];
+        let g = Grids { v_per_period: mv, rx_per_period: mr };
+        LoopSim::new(&p, &Canceller::Bypass, g).unwrap().run(&Waveform { per_period: mv, start: &start, slope: &slope }, &mut out).unwrap();
+        assert_eq!(out.len(), periods * mr);
+        let h = p.h;
+        let fine = 60;
+        for (b, got) in out.iter().enumerate() {
+            for (c, &got_c) in got.iter().enumerate() {
+                let dt = h / fine as f64;
+                let t0 = b as f64 * h / mr as f64;
+                // each trapezoid inside one linear piece: evaluate its ends from the piece it lies in
+                let want: f64 = (0..fine / mr)
+                    .map(|m| {
+                        let (a, e) = (t0 + m as f64 * dt, t0 + (m + 1) as f64 * dt);
+                        let mid = 0.5 * (a + e);
+                        let k = ((mid / (h / mv as f64)) as usize).min(mv * periods - 1);
+                        let f = |t: f64| start[k][c] + slope[k][c] * (t - k as f64 * h / mv as f64);
+                        0.5 * dt * (f(a) + f(e))
+                    })
+                    .sum();
+                // measured 1.7e-16
+                assert!((got_c - want).abs() < 1e-15, "bin {b}, channel {c}: {got_c} against {want}");
+            }
+        }
+    }
+
+    /// The fast path (one linear map a period) with 2 v points a period reads v at the
+    /// sampling instants exactly as the step-by-step loop does (F static: the points between do
+    /// not reach the loop): the terminal integrals agree to rounding.
+    #[test]
+    fn fast_path_reads_v_at_the_sampling_instants_with_a_finer_v_grid() {
+        let p = RelayParams::preset(Pulse::Square);
+        let k = Canceller::sample_inverse(&p).unwrap();
+        let g = Grids { v_per_period: 2, rx_per_period: 1 };
+        let start: Vec<[f64; 2]> = (0..80).map(|i| [(i as f64 * 0.37).sin(), (i as f64 * 0.11).cos()]).collect();
+        let w = Waveform { per_period: 2, start: &start, slope: &[] };
+        let (mut fast, mut step) = (vec![], vec![]);
+        let mut sim = LoopSim::new(&p, &k, g).unwrap();
+        assert!(sim.enable_fast().unwrap());
+        sim.run(&w, &mut fast).unwrap();
+        LoopSim::new(&p, &k, g).unwrap().run(&w, &mut step).unwrap();
+        assert_eq!(fast.len(), 40);
+        let dev = fast.iter().zip(&step).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max);
+        // measured 1.9e-13 (peak |u| ~ 1)
+        assert!(dev < 1e-12, "fast path against step by step: {dev:e}");
+        // without a canceller both paths report the divergence at the same period
+        let long: Vec<[f64; 2]> = vec![[1.0, 0.0]; 400];
+        let wl = Waveform { per_period: 2, start: &long, slope: &[] };
+        let mut fast = LoopSim::new(&p, &Canceller::Forward, g).unwrap();
+        assert!(fast.enable_fast().unwrap());
+        let a = fast.run(&wl, &mut vec![]).unwrap().clone();
+        let b = LoopSim::new(&p, &Canceller::Forward, g).unwrap().run(&wl, &mut vec![]).unwrap().clone();
+        match (a, b) {
+            (RunStatus::Diverged { period: pa, .. }, RunStatus::Diverged { period: pb, .. }) => assert!(pa == pb && pa > 0, "{pa} vs {pb}"),
+            other => panic!("both runs must report the divergence: {other:?}"),
+        }
+    }
 }
