@@ -14,21 +14,21 @@ use std::sync::atomic::{AtomicIsize, Ordering::Relaxed};
 struct Counting;
 static LIVE: AtomicIsize = AtomicIsize::new(0);
 
+/// Counts `size` bytes for an allocation that succeeded.
+fn counted(p: *mut u8, size: usize) -> *mut u8 {
+    if !p.is_null() {
+        LIVE.fetch_add(size as isize, Relaxed);
+    }
+    p
+}
+
 // SAFETY: every call is forwarded to the system allocator unchanged; only sizes are counted
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc(l);
-        if !p.is_null() {
-            LIVE.fetch_add(l.size() as isize, Relaxed);
-        }
-        p
+        counted(System.alloc(l), l.size())
     }
     unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc_zeroed(l);
-        if !p.is_null() {
-            LIVE.fetch_add(l.size() as isize, Relaxed);
-        }
-        p
+        counted(System.alloc_zeroed(l), l.size())
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         System.dealloc(p, l);

@@ -945,6 +945,19 @@ mod tests {
         Grids { v_per_period: 1, rx_per_period: 1 }
     }
 
+    /// Largest difference of two runs' terminal integrals, both channels.
+    fn max_deviation(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+        a.iter().zip(b).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max)
+    }
+
+    /// Both runs reported a divergence, at the same period; returns it.
+    fn same_divergence_period(a: &RunStatus, b: &RunStatus) -> u64 {
+        match (a, b) {
+            (RunStatus::Diverged { period: pa, .. }, RunStatus::Diverged { period: pb, .. }) if pa == pb => *pa,
+            other => panic!("both runs must report the divergence at the same period: {other:?}"),
+        }
+    }
+
     /// The names the BER report's series carry (experiments/plot.rs styles the series by them).
     #[test]
     fn canceller_names_are_the_reported_ones() {
@@ -1039,7 +1052,7 @@ mod tests {
         let mut sim = LoopSim::new(&p, &k, grids()).unwrap();
         assert!(matches!(sim.run_fixed_step(&w, &mut rk4, 400).unwrap(), RunStatus::Ok));
         assert_eq!(rk4.len(), exact.len());
-        let dev = exact.iter().zip(&rk4).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max);
+        let dev = max_deviation(&exact, &rk4);
         // measured 8.6e-12
         assert!(dev < 5e-11, "max |exact - RK4| = {dev:e}");
         for i in 1..60 {
@@ -1047,16 +1060,12 @@ mod tests {
             assert!((rk4[i][0] - want).abs() < 1e-9, "{i}: {} vs {want}", rk4[i][0]);
         }
         // without a canceller the loop grows as sqrt(300)^n: both report the same period
-        let (mut sims, mut outs) =
-            ([LoopSim::new(&p, &Canceller::Forward, grids()).unwrap(), LoopSim::new(&p, &Canceller::Forward, grids()).unwrap()], [vec![], vec![]]);
-        let long: Vec<[f64; 2]> = (0..200).map(|_| [1.0, 0.0]).collect();
+        let long: Vec<[f64; 2]> = vec![[1.0, 0.0]; 200];
         let wl = Waveform { per_period: 1, start: &long, slope: &[] };
-        let a = sims[0].run(&wl, &mut outs[0]).unwrap().clone();
-        let b = sims[1].run_fixed_step(&wl, &mut outs[1], 400).unwrap().clone();
-        match (a, b) {
-            (RunStatus::Diverged { period: pa, .. }, RunStatus::Diverged { period: pb, .. }) => assert_eq!(pa, pb),
-            other => panic!("both runs must report the divergence: {other:?}"),
-        }
+        let forward = || LoopSim::new(&p, &Canceller::Forward, grids()).unwrap();
+        let a = forward().run(&wl, &mut vec![]).unwrap().clone();
+        let b = forward().run_fixed_step(&wl, &mut vec![], 400).unwrap().clone();
+        same_divergence_period(&a, &b);
     }
 
     /// The ideal relay's received bins (u = v, integrated over each terminal bin) for a
@@ -1073,19 +1082,18 @@ mod tests {
         let g = Grids { v_per_period: mv, rx_per_period: mr };
         LoopSim::new(&p, &Canceller::Bypass, g).unwrap().run(&Waveform { per_period: mv, start: &start, slope: &slope }, &mut out).unwrap();
         assert_eq!(out.len(), periods * mr);
-        let h = p.h;
-        let fine = 60;
+        let (h, fine) = (p.h, 60);
+        let (dt, dv) = (h / fine as f64, h / mv as f64);
         for (b, got) in out.iter().enumerate() {
+            let t0 = b as f64 * h / mr as f64;
             for (c, &got_c) in got.iter().enumerate() {
-                let dt = h / fine as f64;
-                let t0 = b as f64 * h / mr as f64;
                 // each trapezoid inside one linear piece: evaluate its ends from the piece it lies in
                 let want: f64 = (0..fine / mr)
                     .map(|m| {
                         let (a, e) = (t0 + m as f64 * dt, t0 + (m + 1) as f64 * dt);
                         let mid = 0.5 * (a + e);
-                        let k = ((mid / (h / mv as f64)) as usize).min(mv * periods - 1);
-                        let f = |t: f64| start[k][c] + slope[k][c] * (t - k as f64 * h / mv as f64);
+                        let k = ((mid / dv) as usize).min(mv * periods - 1);
+                        let f = |t: f64| start[k][c] + slope[k][c] * (t - k as f64 * dv);
                         0.5 * dt * (f(a) + f(e))
                     })
                     .sum();
@@ -1111,7 +1119,7 @@ mod tests {
         sim.run(&w, &mut fast).unwrap();
         LoopSim::new(&p, &k, g).unwrap().run(&w, &mut step).unwrap();
         assert_eq!(fast.len(), 40);
-        let dev = fast.iter().zip(&step).map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs())).fold(0.0, f64::max);
+        let dev = max_deviation(&fast, &step);
         // measured 1.9e-13 (peak |u| ~ 1)
         assert!(dev < 1e-12, "fast path against step by step: {dev:e}");
         // without a canceller both paths report the divergence at the same period
@@ -1121,9 +1129,6 @@ mod tests {
         assert!(fast.enable_fast().unwrap());
         let a = fast.run(&wl, &mut vec![]).unwrap().clone();
         let b = LoopSim::new(&p, &Canceller::Forward, g).unwrap().run(&wl, &mut vec![]).unwrap().clone();
-        match (a, b) {
-            (RunStatus::Diverged { period: pa, .. }, RunStatus::Diverged { period: pb, .. }) => assert!(pa == pb && pa > 0, "{pa} vs {pb}"),
-            other => panic!("both runs must report the divergence: {other:?}"),
-        }
+        assert!(same_divergence_period(&a, &b) > 0);
     }
 }
