@@ -343,11 +343,15 @@ pub(crate) fn design_core(params: &RelayParams, opts: &DesignOptions, pulse: Opt
     let g11 = hinf_norm(&open, 0)?.upper;
     let mut lo = problem.fi.gamma_floor();
     let mut hi = (g11 * (1.0 + 1e-3)).max(lo * (1.0 + 1e-3)).max(1e-300);
+    // every level tried is counted here, in one place (the design record's `iterations`)
     let mut iterations = 0;
+    let mut verified_at = |gamma: f64| {
+        iterations += 1;
+        problem.verified_candidate(gamma, opts.tol)
+    };
     let mut best = None;
     for _ in 0..20 {
-        iterations += 1;
-        if let Some(c) = problem.verified_candidate(hi, opts.tol)? {
+        if let Some(c) = verified_at(hi)? {
             best = Some(c);
             break;
         }
@@ -366,9 +370,8 @@ pub(crate) fn design_core(params: &RelayParams, opts: &DesignOptions, pulse: Opt
     }
     let mut step = 1e-2;
     while step < 0.5 && hi > lo * (1.0 + opts.tol) {
-        iterations += 1;
         let trial = (hi * (1.0 - step)).max(lo);
-        match problem.verified_candidate(trial, opts.tol)? {
+        match verified_at(trial)? {
             Some(c) => {
                 hi = trial;
                 best = c;
@@ -381,9 +384,8 @@ pub(crate) fn design_core(params: &RelayParams, opts: &DesignOptions, pulse: Opt
         }
     }
     while hi > lo * (1.0 + opts.tol) {
-        iterations += 1;
         let mid = if lo > 0.0 { (lo * hi).sqrt() } else { 0.5 * hi };
-        match problem.verified_candidate(mid, opts.tol)? {
+        match verified_at(mid)? {
             Some(c) => {
                 hi = mid;
                 best = c;
@@ -590,6 +592,7 @@ impl DesignRecord {
 mod tests {
     use super::*;
     use crate::hinf::synthesis::tests::closed_loop;
+    use crate::lti::{Ss, Tf};
     use crate::plant::MAX_LIFTING;
 
     /// The eps noise channel appended to w as the module documents (ny columns: zero in B1 and
@@ -647,6 +650,71 @@ mod tests {
         }
     }
 
+    /// The relay's lifted plant without its loop-back: lifted at a2 = 0, then the states that
+    /// carry only the loop-back dropped.
+    fn loop_back_free_plant(params: &RelayParams, n: usize) -> GenPlant {
+        let youla = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, 0).unwrap();
+        youla.plant.restrict(&youla.states_without_loop_back())
+    }
+
+    /// The optimal level of `r` by a plain bisection (to 1e-7) of the central controller's
+    /// feasibility, from [0, 1] doubled until feasible.
+    fn plain_bisection(r: &GenPlant) -> f64 {
+        let fi = FullInfoProblem::new(&r.a, &r.b1, &r.b2, &r.c1, &r.d11, &r.d12).unwrap();
+        let feasible = |g: f64| central_controller(r, &fi, g).unwrap().is_some();
+        let (mut lo, mut hi) = (0.0, 1.0);
+        while !feasible(hi) {
+            hi *= 2.0;
+        }
+        while hi - lo > 1e-7 * hi {
+            let mid = 0.5 * (lo + hi);
+            if feasible(mid) {
+                hi = mid
+            } else {
+                lo = mid
+            }
+        }
+        hi
+    }
+
+    /// With a static post filter (D_P != 0), a dynamic anti-alias filter and a loop-back delay
+    /// shorter than h, the loop-back also reaches states the Youla plant keeps: u_d(t - L) is the
+    /// current sample for the last h - L of the period and passes P's feedthrough straight into F.
+    /// Dropping the loop-back states alone then leaves part of the loop-back in the plant; lifted
+    /// at a2 = 0 it has none. The design's gamma against a plain bisection on that plant, the
+    /// FSFH norm of its Q against the loop built with nalgebra (the grid peak, a lower bound:
+    /// measured 2e-9 below), and the Youla loop against the true loop at a2 = 2000 (both methods;
+    /// measured 3.8e-11 and 1.3e-11: the alpha-sized cancellation).
+    #[test]
+    fn youla_plant_has_no_loop_back_with_a_static_post_filter() {
+        let lag = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![0.2, 1.0]), 2, "F").unwrap();
+        let params = RelayParams { anti_alias: lag, post: Ss::gain(la::scale(0.9, &la::eye(2))), l: 0.5, ..RelayParams::preset(Pulse::Square) };
+        let opts = DesignOptions { n: 2, tol: 1e-6, ..Default::default() };
+        let p0 = loop_back_free_plant(&params, opts.n);
+        // the case is one where a2 reaches the kept states
+        let full = lift(&params, opts.n, 0).unwrap();
+        let kept = full.plant.restrict(&full.states_without_loop_back());
+        let gap = la::norm_fro(&(&kept.b2 - &p0.b2)) + la::norm_fro(&(&kept.a - &p0.a));
+        assert!(gap > 1.0, "a2 does not reach the kept states ({gap:e}): the case tests nothing");
+
+        let d = design_core(&params, &opts, None, None).unwrap();
+        let hi = plain_bisection(&with_eps_channel(&p0, opts.eps));
+        assert!((d.gamma - hi).abs() <= 2e-6 * hi, "gamma {} vs plain bisection {hi}", d.gamma);
+        let q = &d.internal_model.q;
+        let (_, peak) = closed_loop(&p0, q);
+        let fsfh = lifted_norm(&params, q, opts.n, 0).unwrap();
+        eprintln!(
+            "static P: gamma {} (bisection {hi}), FSFH norm {fsfh} vs grid peak {peak}, realization deviation {:.1e}",
+            d.gamma, d.realization_deviation
+        );
+        assert!(fsfh >= peak && fsfh - peak < 2e-8 * peak, "{fsfh} vs {peak}");
+        assert!(d.realization_deviation < 2e-10, "{}", d.realization_deviation);
+
+        let exact = design(&params, &DesignOptions { method: Method::Exact, ..opts.clone() }).unwrap();
+        eprintln!("static P, exact method: gamma {}, realization deviation {:.1e}", exact.gamma, exact.realization_deviation);
+        assert!(exact.realization_deviation < 2e-10, "{}", exact.realization_deviation);
+    }
+
     /// The gamma iteration (bracket search, growing steps, bisection) at N = 2 on the paper's
     /// square-pulse relay against a plain bisection of the central controller on the Youla
     /// plant, regularised here as the module documents (w gets the ny columns of eps I in D21):
@@ -660,23 +728,8 @@ mod tests {
         let mut d = design_core(&params, &opts, None, None).unwrap();
         assert!(d.gamma_infeasible < d.gamma && d.gamma <= d.gamma_infeasible * (1.0 + opts.tol), "{} {}", d.gamma_infeasible, d.gamma);
 
-        let youla = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, 0).unwrap();
-        let p = youla.plant.restrict(&youla.states_without_loop_back());
-        let r = with_eps_channel(&p, opts.eps);
-        let fi = FullInfoProblem::new(&r.a, &r.b1, &r.b2, &r.c1, &r.d11, &r.d12).unwrap();
-        let feasible = |g: f64| central_controller(&r, &fi, g).unwrap().is_some();
-        let (mut lo, mut hi) = (0.0, 1.0);
-        while !feasible(hi) {
-            hi *= 2.0;
-        }
-        while hi - lo > 1e-7 * hi {
-            let mid = 0.5 * (lo + hi);
-            if feasible(mid) {
-                hi = mid
-            } else {
-                lo = mid
-            }
-        }
+        let r = with_eps_channel(&loop_back_free_plant(&params, opts.n), opts.eps);
+        let hi = plain_bisection(&r);
         assert!((d.gamma - hi).abs() <= 2e-6 * hi, "gamma {} vs plain bisection {hi}", d.gamma);
 
         let true_reg = with_eps_channel(&lift(&params, opts.n, 0).unwrap().plant, opts.eps);
@@ -711,6 +764,18 @@ mod tests {
         };
         let t = d.record().time_ms.unwrap();
         assert_eq!((t.iteration, t.verification, t.fine_lifting, t.sampled_data, t.total), (1500.0, 250.0, 0.0, 2000.0, 3750.0));
+
+        // a saved record leaves the timings out (files under results/ must not change from run
+        // to run) and keeps the design: loaded back, the same gamma and canceller, bit for bit
+        let path = std::env::temp_dir().join(format!("sdrelay-design-record-{}.json", std::process::id()));
+        d.record().save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let loaded = DesignRecord::load(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(!text.contains("time_ms") && !text.contains("3750"), "timings saved:\n{text}");
+        assert!(loaded.time_ms.is_none());
+        assert_eq!((loaded.gamma, loaded.iterations), (d.gamma, d.iterations));
+        assert_eq!(loaded.controller().unwrap().d, d.controller.d);
     }
 
     /// b(z) = 1/(z - 0.5) and a = b + 0.1: |a - b| / |b| = 0.1 |e^{i theta} - 0.5|, largest at

@@ -207,7 +207,7 @@ mod tests {
     /// form X = A'XA + Q - (A'XB + S)(R + B'XB)^{-1}(B'XA + S') from X = 0 (nalgebra's LU, not
     /// this module's linear algebra), which converges to it for (A, B) stabilizable and Q - S R^{-1} S' > 0.
     fn value_iteration(a: &Na, b: &Na, q: &Na, r: &Na, s: &Na) -> Na {
-        let mut x = Na::zeros(3, 3);
+        let mut x = Na::zeros(a.nrows(), a.nrows());
         for _ in 0..5000 {
             let k = (r + b.transpose() * &x * b).lu().solve(&(b.transpose() * &x * a + s.transpose())).unwrap();
             let next = a.transpose() * &x * a + q - (a.transpose() * &x * b + s) * k;
@@ -244,6 +244,42 @@ mod tests {
         assert!((sol.spectral_radius - rho).abs() < 1e-13, "{} vs {rho}", sol.spectral_radius);
         assert!((0.0..1e-13).contains(&sol.residual), "residual {:e}", sol.residual);
         assert!(sol.doubling_steps >= 1 && sol.doubling_steps < MAX_DOUBLING);
+    }
+
+    /// Five unstable modes (A bidiagonal, eigenvalues 1.1 to 1.5) steered by one cheap input
+    /// (G = 1e-6 b b', b = ones, H = I): X reaches 4e8, and the doubling alone stops at a relative
+    /// residual of 1.8e-11 (measured), where the Newton refinement must take over (the module's
+    /// target is 1e-12). The residual of the returned X, recomputed here in nalgebra from the
+    /// DARE's definition, is at rounding level (measured 1.2e-14), and X agrees with Riccati value
+    /// iteration on the original form (R = 1e6; measured 3.6e-13).
+    #[test]
+    fn newton_refinement_repairs_an_ill_conditioned_doubling() {
+        let n = 5;
+        let a = Na::from_fn(n, n, |i, j| {
+            if i == j {
+                1.1 + 0.1 * i as f64
+            } else if j == i + 1 {
+                0.5
+            } else {
+                0.0
+            }
+        });
+        let b = Na::from_element(n, 1, 1.0);
+        let r = Na::from_element(1, 1, 1e6);
+        let q = Na::identity(n, n);
+        let to_m = |m: &Na| M::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)]);
+        let g = &b * b.transpose() * 1e-6;
+        let sol = dare(&to_m(&a), &to_m(&g), &to_m(&q)).unwrap();
+        let x = na(&sol.x);
+        let t = (Na::identity(n, n) + &g * &x).lu().solve(&a).unwrap();
+        let f = a.transpose() * &x * &t + &q - &x;
+        let res = f.norm() / (1.0 + x.norm() + q.norm());
+        eprintln!("ill-conditioned DARE: ||X|| {:.2e}, relative residual {res:.1e}, {} doubling steps", x.norm(), sol.doubling_steps);
+        assert!(res < 1e-13, "relative residual {res:e}");
+        let x_ref = value_iteration(&a, &b, &q, &r, &Na::zeros(n, 1));
+        let err = (&x - &x_ref).norm() / x_ref.norm();
+        eprintln!("ill-conditioned DARE: X relative error against value iteration {err:.1e}");
+        assert!(err < 1e-12, "X: relative error {err:e}");
     }
 
     /// The documented relative residual ||f|| / (1 + ||X|| + ||H||) (Frobenius norms).
