@@ -9,7 +9,10 @@
 #      (default 720), one process each (the machine has 2 shared cores), starting from
 #      fuzz/corpus/<target>; a crash, hang (-timeout) or leak stops the script and leaves the
 #      reproducer in fuzz/artifacts/<target>/.
-# Environment: FUZZ_SECONDS, MEMCHECK_N (fmu-long.sh), SKIP_FUZZ=1, CARGO_TARGET_DIR.
+#   5. with EXTERNAL_IMPORTERS=1: scripts/external-importers.sh (fmi-rs, fmusim, fmucontainer,
+#      Ecos set up in scratch locations: the README's compatibility rows outside the test command)
+# Environment: FUZZ_SECONDS, MEMCHECK_N (fmu-long.sh), SKIP_FUZZ=1, EXTERNAL_IMPORTERS=1,
+# CARGO_TARGET_DIR.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup-env.sh
@@ -32,6 +35,11 @@ if cargo test --release -q --test design_known_issues -- --ignored >"$TARGET/kno
   echo "known issues: all pass now (move them into the normal tests)"
 else
   grep -E "^test .*(ok|FAILED)$|panicked at|^    [a-zA-Z=].*vs|claims" "$TARGET/known-issues.log" | sed 's/^/known issue: /' || true
+fi
+
+if [ "${EXTERNAL_IMPORTERS:-0}" = 1 ]; then
+  say "5. external importers (scripts/external-importers.sh)"
+  bash scripts/external-importers.sh
 fi
 
 if [ "${SKIP_FUZZ:-0}" = 1 ]; then exit 0; fi

@@ -5,6 +5,7 @@ and small masters on FMPy's low-level API."""
 import os
 import shutil
 import tempfile
+import zipfile
 
 import numpy as np
 from scipy.linalg import expm
@@ -264,6 +265,19 @@ def delayed_error(u, ref, lag, dt):
     s = int(round(lag / dt))
     m = min(len(u), len(ref) - 1)
     return np.max(np.abs(u[s:m] - ref[1 : m + 1 - s]))
+
+
+def ssp_without_system_connections(ssp, d):
+    """Extracts the archive `ssp` into directory d and drops the connections to the system's own
+    connectors (v, u, z: the ones without startElement or endElement, optional in SSP 1.0),
+    which libcosim's and Ecos's SSP loaders refuse. Returns how many were dropped."""
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(d)
+    ssd = os.path.join(d, "SystemStructure.ssd")
+    lines = open(ssd).read().split("\n")
+    inner = [ln for ln in lines if "<ssd:Connection " not in ln or ("startElement" in ln and "endElement" in ln)]
+    open(ssd, "w").write("\n".join(inner))
+    return len(lines) - len(inner)
 
 
 def check_composition(u, dt, lag, tol, stop):

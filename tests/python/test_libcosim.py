@@ -20,7 +20,6 @@ the designed delayed loop, exactly."""
 import os
 import shutil
 import tempfile
-import zipfile
 
 import numpy as np
 import pytest
@@ -34,7 +33,7 @@ from libcosimpy.CosimSlave import CosimLocalSlave
 from libcosimpy._internal import get_last_error_message
 
 import sdrelay
-from fmu_helpers import check_composition, delayed_error, fmu_dir, grid_input, jacobi_expectation, relay_station_cs
+from fmu_helpers import check_composition, delayed_error, fmu_dir, grid_input, jacobi_expectation, relay_station_cs, ssp_without_system_connections
 
 NS = 10**9  # libcosim's time unit
 H = 1.0
@@ -123,13 +122,7 @@ def test_ssp_loader_refuses_system_connectors_and_takes_the_rest():
     # then stable and RelayStation's u delayed by 2 h (with d = 0 it diverges, above)
     d = tempfile.mkdtemp(prefix="sdrelay-ssp-")
     try:
-        with zipfile.ZipFile(SSP) as z:
-            z.extractall(d)
-        ssd = os.path.join(d, "SystemStructure.ssd")
-        lines = open(ssd).read().split("\n")
-        inner = [ln for ln in lines if "<ssd:Connection " not in ln or ("startElement" in ln and "endElement" in ln)]
-        assert len(lines) - len(inner) == 6
-        open(ssd, "w").write("\n".join(inner))
+        assert ssp_without_system_connections(SSP, d) == 6
         ex = CosimExecution.from_ssp_file(d, step_size=int(H * NS))
         assert ex.num_slaves() == 2
         p = ex.slave_index_from_instance_name("RelayPlant")
