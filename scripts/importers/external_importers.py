@@ -31,17 +31,18 @@ def say(importer, what, figure):
     print(f"{importer:14s} {what}: {figure}", flush=True)
 
 
-def step_table(stop):
+def step_table(stop, past_stop=True):
     """grid_input as a CSV input table: each switch a repeated time (old value, new value), so
-    an importer that interpolates sees a step; one row past `stop`, so the table never ends on a
-    repeated time (fmi-rs's interpolation gives 0/0 = NaN there)."""
+    an importer that interpolates sees a step; with `past_stop` one row past `stop`, so the table
+    never ends on a repeated time (fmi-rs's interpolation gives 0/0 = NaN there)."""
     path = os.path.join(SCRATCH, "v.csv")
     rows = [(0.0, *_GRID_V[0])]
     for k in range(1, int(round(stop / 0.25)) + 1):
         t = k * 0.25
         if np.any(_GRID_V[k] != _GRID_V[k - 1]):
             rows += [(t, *_GRID_V[k - 1]), (t, *_GRID_V[k])]
-    rows.append((stop + 0.25, *grid_input(stop)))
+    if past_stop:
+        rows.append((stop + 0.25, *grid_input(stop)))
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["time", "v_I", "v_Q"])
@@ -97,6 +98,12 @@ def fmi_rs(driver):
             say("fmi-rs", what, "fails: " + (p.stderr.strip() or p.stdout.strip())[-300:])
             continue
         say("fmi-rs", what + ", max |u - u_RS| at dt = h/4 to t = 60", same_time_error(out, dt, stop))
+    # the table ending on the switch at t = 60 (a repeated time)
+    short = step_table(stop, past_stop=False)
+    for what, mode, fmu, extra in runs:
+        p = subprocess.run([driver, mode, fmu, short, os.path.join(SCRATCH, "end.csv"), repr(stop), repr(dt), *extra], capture_output=True, text=True)
+        refusal = [ln for ln in (p.stdout + p.stderr).splitlines() if "NaN" in ln] or [p.stderr.strip()[-200:]]
+        say("fmi-rs", what + ", input table ending on a repeated time", "runs" if p.returncode == 0 else f"stops: {refusal[0]}")
 
 
 def fmusim(exe):
