@@ -17,6 +17,8 @@ use std::sync::Arc;
 use fmi_rs::fmi2::builder::FMU2Builder;
 use fmi_rs::fmi3::LibraryKind;
 use fmi_rs::fmi3::builder::FMU3Builder;
+use fmi_rs::sim::fmi2::SimulationSettings as Settings2;
+use fmi_rs::sim::fmi3::SimulationSettings as Settings3;
 use fmi_rs::sim::solver::ForwardEulerFactory;
 use fmi_rs::sim::{fmi2, fmi3};
 
@@ -56,35 +58,47 @@ fn output_indices<'a>(names: impl Iterator<Item = &'a str>) -> Result<Vec<usize>
     Ok(found.collect::<Option<Vec<_>>>().ok_or("no u_I, u_Q")?)
 }
 
+/// fmi-rs's SimulationSettings of either FMI version (two types with these fields in common):
+/// from t = 0 to `run.stop`, outputs every `run.interval`, the FMU's own tolerance and start
+/// values, no logging; `extra` the version's own fields.
+macro_rules! settings {
+    ($ty:ident, $builder:ident, $md:ident, $run:ident, { $($extra:tt)* }) => {
+        $ty {
+            unzipdir: $builder.unzipdir.path().to_path_buf(),
+            model_description: $md.clone(),
+            start_time: 0.0,
+            stop_time: $run.stop,
+            logging_on: false,
+            set_stop_time: true,
+            output_interval: $run.interval,
+            log_time_scale: false,
+            tolerance: 0.0,
+            set_tolerance: false,
+            start_values: vec![],
+            log_fmi_calls: false,
+            input_file: None,
+            log_file: None,
+            initial_fmu_state_file: None,
+            final_fmu_state_file: None,
+            $($extra)*
+        }
+    };
+}
+
 fn fmi3_run(run: &Run) -> Result<(), Box<dyn Error>> {
     let builder = FMU3Builder::new(&run.fmu)?;
     let md = Arc::new(builder.model_description);
     let outputs = output_indices(md.modelVariables.iter().map(|v| v.name.as_str()))?;
     let input = fmi3::csv::read_csv(File::open(&run.input)?, md.clone())?;
-    let settings = fmi3::SimulationSettings {
-        unzipdir: builder.unzipdir.path().to_path_buf(),
-        model_description: md.clone(),
+    let event_mode = run.mode == "fmi3-cs";
+    let settings = settings!(Settings3, builder, md, run, {
         library_kind: LibraryKind::Native,
         enable_dae: false,
-        start_time: 0.0,
-        stop_time: run.stop,
         visible: false,
-        logging_on: false,
-        set_stop_time: true,
-        output_interval: run.interval,
-        log_time_scale: false,
-        tolerance: 0.0,
-        set_tolerance: false,
-        start_values: vec![],
-        log_fmi_calls: false,
         intermediate_update: false,
-        input_file: None,
-        early_return_allowed: run.mode == "fmi3-cs",
-        event_mode_used: run.mode == "fmi3-cs",
-        log_file: None,
-        initial_fmu_state_file: None,
-        final_fmu_state_file: None,
-    };
+        early_return_allowed: event_mode,
+        event_mode_used: event_mode,
+    });
     let input = Some(Arc::new(fmi3::input::StaticInput::new(input, 0.0)));
     let recorder = Arc::new(fmi3::recorder::Recorder::new(fmi3::Trajectories::new(md, outputs)));
     if run.mode == "fmi3-me" {
@@ -103,26 +117,10 @@ fn fmi2_run(run: &Run) -> Result<(), Box<dyn Error>> {
     let md = Arc::new(builder.model_description);
     let outputs = output_indices(md.modelVariables.iter().map(|v| v.name.as_str()))?;
     let input = fmi2::csv::read_csv(File::open(&run.input)?, md.clone())?;
-    let settings = fmi2::SimulationSettings {
-        unzipdir: builder.unzipdir.path().to_path_buf(),
-        model_description: md.clone(),
-        start_time: 0.0,
-        stop_time: run.stop,
-        logging_on: false,
-        set_stop_time: true,
-        output_interval: run.interval,
-        log_time_scale: false,
-        tolerance: 0.0,
-        set_tolerance: false,
-        start_values: vec![],
-        log_fmi_calls: false,
-        input_file: None,
+    let settings = settings!(Settings2, builder, md, run, {
         early_return_allowed: false,
         event_mode_used: false,
-        log_file: None,
-        initial_fmu_state_file: None,
-        final_fmu_state_file: None,
-    };
+    });
     let input = Some(Arc::new(fmi2::input::StaticInput::new(input, 0.0)));
     let recorder = Arc::new(fmi2::recorder::Recorder::new(fmi2::Trajectories::new(md, outputs)));
     fmi2::cs::simulate(&settings, input, recorder.clone())?;
