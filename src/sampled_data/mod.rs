@@ -366,24 +366,18 @@ mod tests {
         la::from_rows(&[vec![x]])
     }
 
+    /// dx = s x + b1 w + b2 u, z = c1 x + d12 u, y = c2 x, all scalar.
+    pub(super) fn first_order(h: f64, s: f64, b1: f64, b2: f64, c1: f64, d12: f64, c2: f64) -> SampledDataPlant {
+        let z = || scalar(0.0);
+        SampledDataPlant::new(h, scalar(s), scalar(b1), scalar(b2), scalar(c1), &z(), scalar(d12), scalar(c2), &z(), z()).unwrap()
+    }
+
     /// Kernel b c e^{-a t} on [0, h): sigma_max = |b c| / sqrt(a^2 + w^2), w the smallest
     /// positive root of tan(w h) = -w / a (the two-point boundary problem solved by hand).
     #[test]
     fn intersample_bound_of_a_first_order_kernel_is_closed_form() {
         for &(a, b, c, h) in &[(0.5, 1.0, 0.5, 1.0), (2.0, 1.3, -0.7, 0.4), (1e-9, 1.0, 1.0, 1.0)] {
-            let p = SampledDataPlant::new(
-                h,
-                scalar(-a),
-                scalar(b),
-                scalar(0.0),
-                scalar(c),
-                &scalar(0.0),
-                scalar(0.0),
-                scalar(1.0),
-                &scalar(0.0),
-                scalar(0.0),
-            )
-            .unwrap();
+            let p = first_order(h, -a, b, 0.0, c, 0.0, 1.0);
             let f = |w: f64| (w * h).sin() * a + w * (w * h).cos();
             let (mut lo, mut hi) = (std::f64::consts::FRAC_PI_2 / h, std::f64::consts::PI / h);
             for _ in 0..200 {
@@ -398,6 +392,89 @@ mod tests {
             let exact = (b * c).abs() / (a * a + w * w).sqrt();
             let got = p.intersample_bound().unwrap();
             assert!((got - exact).abs() < 1e-10 * exact, "a={a}: {got} vs {exact}");
+        }
+    }
+
+    type Na = nalgebra::DMatrix<f64>;
+
+    fn na(m: &M) -> Na {
+        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
+    fn rel_dev(got: &M, want: &Na) -> f64 {
+        (&na(got) - want).abs().max() / want.abs().max()
+    }
+
+    fn two_state_plant(h: f64) -> SampledDataPlant {
+        let m = |rows: &[&[f64]]| la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
+        SampledDataPlant::new(
+            h,
+            m(&[&[-1.0, 0.5], &[-0.3, -2.0]]),
+            m(&[&[1.0], &[0.5]]),
+            m(&[&[0.2], &[1.0]]),
+            m(&[&[1.0, 0.0], &[0.0, 0.5]]),
+            &la::zeros(2, 1),
+            m(&[&[0.0], &[0.3]]),
+            m(&[&[1.0, -0.4]]),
+            &la::zeros(1, 1),
+            m(&[&[0.1]]),
+        )
+        .unwrap()
+    }
+
+    /// The period maps against the blocks (E22^{-T}, E12 E22^{-1}, -E22^{-1} E21) of exp(H h)
+    /// taken directly (nalgebra's exponential, no doubling: fine for this well-conditioned plant),
+    /// and the equivalent plant's blocks and Gramians against them.
+    #[test]
+    fn period_maps_match_a_direct_hamiltonian_exponential() {
+        for (h, factor) in [(1.0, 1.5), (1.0, 8.0), (0.3, 1.05)] {
+            let p = two_state_plant(h);
+            let gamma = factor * p.intersample_bound().unwrap();
+            let (aa, ba, ca) = p.augmented();
+            let (aa, ba, ca) = (na(&aa), na(&ba), na(&ca));
+            let na_ = aa.nrows();
+            let mut ham = Na::zeros(2 * na_, 2 * na_);
+            ham.view_mut((0, 0), (na_, na_)).copy_from(&aa);
+            ham.view_mut((0, na_), (na_, na_)).copy_from(&(&ba * ba.transpose() / (gamma * gamma)));
+            ham.view_mut((na_, 0), (na_, na_)).copy_from(&(-(ca.transpose() * &ca)));
+            ham.view_mut((na_, na_), (na_, na_)).copy_from(&(-aa.transpose()));
+            let e = (ham * h).exp();
+            let e22_inv = e.view((na_, na_), (na_, na_)).into_owned().try_inverse().unwrap();
+            let a_ref = e22_inv.transpose();
+            let w_ref = e.view((0, na_), (na_, na_)) * &e22_inv;
+            let v_ref = -(&e22_inv * e.view((na_, 0), (na_, na_)));
+            let maps = p.period_maps(gamma).unwrap().expect("above the bound");
+            // equivalent plant: [A_g B2_g] the first rows of A, B1_g B1_g' = gamma^2 W11,
+            // [C1_g D12_g]'[C1_g D12_g] = V, C2 and D22 unchanged
+            let eq = p.equivalent(gamma).unwrap();
+            let (n, nu) = (p.order(), p.n_u());
+            let cd = la::hcat(&[&eq.c1, &eq.d12]);
+            let dev = [
+                rel_dev(&maps.a, &a_ref),
+                rel_dev(&maps.w, &w_ref),
+                rel_dev(&maps.v, &v_ref),
+                rel_dev(&la::hcat(&[&eq.a, &eq.b2]), &a_ref.view((0, 0), (n, n + nu)).into_owned()),
+                rel_dev(&(&eq.b1 * la::t(&eq.b1)), &(w_ref.view((0, 0), (n, n)) * (gamma * gamma))),
+                rel_dev(&(la::t(&cd) * &cd), &v_ref),
+            ];
+            // measured: at most 3.6e-14 (h = 0.3, gamma 5 % above the bound)
+            assert!(dev.iter().all(|&d| d < 2e-13), "h = {h}, gamma = {gamma}: deviations {dev:?}");
+            assert!(rel_dev(&eq.c2, &na(&p.c2)) == 0.0 && rel_dev(&eq.d22, &na(&p.d22)) == 0.0);
+            assert_eq!((eq.d11.nrows(), eq.d11.ncols(), eq.d21.nrows(), eq.d21.ncols()), (cd.nrows(), eq.b1.ncols(), 1, eq.b1.ncols()));
+        }
+    }
+
+    /// A mode at s = +400 over h = 1.2 with B1 = 0, where every level is above the intersample
+    /// bound and nothing stops the doubling early: the output Gramian V grows as e^{2 s t} and
+    /// overflows (e^{960}) while Phi = e^{480} does not. An error naming the overflow, never period
+    /// maps with infinite entries.
+    #[test]
+    fn overflowing_period_maps_are_an_error() {
+        let p = first_order(1.2, 400.0, 0.0, 1.0, 1.0, 0.0, 1.0);
+        for gamma in [1e-3, 1.0, 1e3] {
+            let e = p.above_intersample_bound(gamma).unwrap_err().to_string();
+            assert!(e.contains("overflowed"), "gamma = {gamma}: {e}");
+            assert!(p.equivalent(gamma).unwrap_err().to_string().contains("overflowed"), "gamma = {gamma}");
         }
     }
 

@@ -216,3 +216,100 @@ impl ExactProblem {
         Ok(ExactSynthesis { gamma: hi, gamma_infeasible: lo, controller: best, iterations })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(rows: &[&[f64]]) -> M {
+        la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>())
+    }
+
+    /// dx = s x + b1 w + b2 u, z = [c1 x; d u], y = c2 x (first order, h = 1).
+    fn first_order(s: f64, b1: f64, b2: f64, c1: f64, d: f64, c2: f64) -> SampledDataPlant {
+        SampledDataPlant::new(
+            1.0,
+            m(&[&[s]]),
+            m(&[&[b1]]),
+            m(&[&[b2]]),
+            m(&[&[c1], &[0.0]]),
+            &la::zeros(2, 1),
+            m(&[&[0.0], &[d]]),
+            m(&[&[c2]]),
+            &la::zeros(1, 1),
+            la::zeros(1, 1),
+        )
+        .unwrap()
+    }
+
+    /// u reaches neither x nor the first output, and the second output only penalises it: every
+    /// controller leaves the LTI part b1 c1/(s + a) and adds energy, so the optimum is K = 0 with
+    /// the norm |b1 c1| / a (closed form), and the iteration must bracket it.
+    #[test]
+    fn optimum_of_a_plant_u_cannot_help_is_the_open_loop_norm() {
+        for &(a, b1, c1, tol) in &[(0.7, 1.3, 0.9, 1e-6), (2.0, 0.5, 3.0, 1e-3)] {
+            let want = b1 * c1 / a;
+            let s = ExactProblem::new(first_order(-a, b1, 0.0, c1, 0.2, 1.0), 1e-4).unwrap().optimal(tol, &|_| Ok(true)).unwrap();
+            let what = format!("a = {a}, tol = {tol:e}: {s:?} against {want}");
+            assert!(s.gamma >= want * (1.0 - 1e-8) && s.gamma <= want * (1.0 + tol) * (1.0 + 1e-8), "{what}");
+            assert!(s.gamma_infeasible <= want * (1.0 + 1e-8) && s.gamma <= s.gamma_infeasible * (1.0 + tol), "{what}");
+            assert!(s.iterations >= 1 && s.iterations < 40, "{what}");
+        }
+    }
+
+    /// A caller that refuses the first two verified controllers: the level doubles past them
+    /// (from the open-loop norm, |b1 c1| / a here) and the result lies above the last refused
+    /// level, 2 (1 + 1e-3)^2 times the open-loop norm.
+    #[test]
+    fn levels_refused_by_the_caller_double_the_upper_end() {
+        let (a, b1, c1, tol) = (0.7, 1.3, 0.9, 1e-6);
+        let want = b1 * c1 / a;
+        let calls = std::cell::Cell::new(0);
+        let accept = |_: &Dss| {
+            calls.set(calls.get() + 1);
+            Ok(calls.get() > 2)
+        };
+        let s = ExactProblem::new(first_order(-a, b1, 0.0, c1, 0.2, 1.0), 1e-4).unwrap().optimal(tol, &accept).unwrap();
+        let what = format!("{s:?} against the open-loop norm {want}");
+        assert!(s.gamma_infeasible >= 2.0 * want && s.gamma_infeasible <= 2.0 * want * (1.0 + 3e-3), "{what}");
+        assert!(s.gamma > s.gamma_infeasible && s.gamma <= s.gamma_infeasible * (1.0 + tol), "{what}");
+    }
+
+    #[test]
+    fn bad_levels_and_regularisations_are_refused_by_name() {
+        let p = first_order(-0.7, 1.3, 0.4, 0.9, 0.2, 1.0);
+        for eps in [0.0, -1e-3, 1.5, f64::NAN, 0.999e-5] {
+            let e = ExactProblem::new(p.clone(), eps).err().unwrap().to_string();
+            assert!(e.contains("`eps`"), "eps = {eps}: {e}");
+        }
+        for eps in [MIN_EPS, 1.0] {
+            assert!(ExactProblem::new(p.clone(), eps).is_ok(), "eps = {eps}");
+        }
+        let problem = ExactProblem::new(p, 1e-4).unwrap();
+        for tol in [0.99e-8, 0.11, f64::NAN, f64::INFINITY, 0.0] {
+            let e = problem.optimal(tol, &|_| Ok(true)).unwrap_err().to_string();
+            assert!(e.contains("`tol`"), "tol = {tol}: {e}");
+        }
+        // a caller that accepts no controller: nothing is verified, reported as infeasible
+        let e = problem.optimal(1e-3, &|_| Ok(false)).unwrap_err();
+        assert!(matches!(e, Error::Infeasible(_)) && e.to_string().contains("no verified controller"), "{e}");
+    }
+
+    /// The PBH margin of an unstable first-order mode at z = e^{s h} is |Gamma| = |b2| (e^{s h} - 1) / s
+    /// (the pencil [0, Gamma]); it is refused when at most 1e-7 (1 + |Phi| + |Gamma|).
+    #[test]
+    fn weakly_reachable_unstable_mode_is_refused_at_the_documented_margin() {
+        let s = 0.5f64;
+        let phi = s.exp();
+        let per_b2 = (phi - 1.0) / s;
+        // |Gamma| = 1e-7 (1 + phi + |Gamma|) at the threshold; 5 % either side of it (the same for
+        // the dual test on the output, the pencil [0; C2] of margin |C2|)
+        let at = 1e-7 * (1.0 + phi) / (1.0 - 1e-7);
+        for (margin, refused) in [(0.95 * at, true), (1.05 * at, false)] {
+            let e = ExactProblem::new(first_order(s, 1.0, margin / per_b2, 1.0, 0.1, 1.0), 1e-4).err().map(|e| e.to_string());
+            assert_eq!(e.as_ref().is_some_and(|e| e.contains("cannot reach")), refused, "|Gamma| = {margin:e}: {e:?}");
+            let e = ExactProblem::new(first_order(s, 1.0, 1.0, 1.0, 0.1, margin), 1e-4).err().map(|e| e.to_string());
+            assert_eq!(e.as_ref().is_some_and(|e| e.contains("does not see")), refused, "C2 = {margin:e}: {e:?}");
+        }
+    }
+}
