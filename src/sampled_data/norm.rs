@@ -214,8 +214,7 @@ mod tests {
             // ratio more; from above, the first levels jump to nu(gamma), close to the norm.
             // Measured: at most 14 levels plus the doublings, 19 from above (a = 0.7, h = 5, hint 1e6); a
             // bisection from a bracket of ratio 2 down to 1e-10 alone takes 33. The third plant
-            // takes up to 52 at tol = 1e-10 (the Illinois step halves the kept side's value once,
-            // not at every repeat: linear convergence near this root), bounded loosely
+            // takes up to 52 at tol = 1e-10 (slow near this root, reported), bounded loosely
             let doublings = ratio.filter(|&r| r > 0.0 && r < 1.0).map_or(0, |r| (-r.log2()).ceil() as usize);
             let most = if a == 2.0 { 64 } else { 22 };
             assert!(levels <= most + doublings, "a = {a}, h = {h}, tol = {tol:e}, hint {ratio:?} x the norm: {levels} levels");

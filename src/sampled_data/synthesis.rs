@@ -275,6 +275,19 @@ mod tests {
         assert!(s.gamma > s.gamma_infeasible && s.gamma <= s.gamma_infeasible * (1.0 + tol), "{what}");
     }
 
+    /// z = D12 u only (C1 = 0: the intersample bound is 0) with an unstable mode: the controller
+    /// must stabilise, so the optimum is positive, yet the upper end starts at 2 x the bound = 0,
+    /// raised to 1e-300, where 1/gamma^2 overflows: "matrix exponential of a matrix with
+    /// non-finite entries" (`cargo test --release --lib -- --ignored zero_intersample`).
+    #[test]
+    #[ignore = "known issue (reported): a zero intersample bound with an unstable open loop finds no controller"]
+    fn zero_intersample_bound_with_an_unstable_open_loop() {
+        let p = first_order(0.5, 1.0, 1.0, 0.0, 1.0, 1.0);
+        let s = ExactProblem::new(p.clone(), 1e-4).unwrap().optimal(1e-3, &|_| Ok(true)).unwrap();
+        let n = crate::sampled_data::sampled_data_norm(&p, &s.controller, 1e-6, None).unwrap();
+        assert!(s.gamma > 0.0 && n.upper <= s.gamma * (1.0 + 1e-3), "{s:?}: {n:?}");
+    }
+
     #[test]
     fn bad_levels_and_regularisations_are_refused_by_name() {
         let p = first_order(-0.7, 1.3, 0.4, 0.9, 0.2, 1.0);
