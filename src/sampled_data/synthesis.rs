@@ -166,11 +166,14 @@ impl ExactProblem {
         let mut lo = beta;
         let mut hi = if p.closed_loop_spectral_radius(&zero)? < 1.0 {
             super::sampled_data_norm(p, &zero, 1e-3, None)?.upper * (1.0 + 1e-3)
-        } else {
+        } else if beta > 0.0 {
             2.0 * beta
+        } else {
+            // no scale from the bound (z = D12 u only): start at 1, the doubling and the
+            // bisection from lo = 0 find the level either way
+            1.0
         }
-        .max(beta * (1.0 + 1e-3))
-        .max(1e-300);
+        .max(beta * (1.0 + 1e-3));
         let mut iterations = 0;
         let mut best = None;
         while iterations < 60 {
@@ -276,16 +279,22 @@ mod tests {
     }
 
     /// z = D12 u only (C1 = 0: the intersample bound is 0) with an unstable mode: the controller
-    /// must stabilise, so the optimum is positive, yet the upper end starts at 2 x the bound = 0,
-    /// raised to 1e-300, where 1/gamma^2 overflows: "matrix exponential of a matrix with
-    /// non-finite entries" (`cargo test --release --lib -- --ignored zero_intersample`).
+    /// must stabilise, so the optimum is positive and finite, and the bound gives no scale for
+    /// the first level. It used to start at 1e-300, where 1/gamma^2 overflows ("matrix
+    /// exponential of a matrix with non-finite entries"); it now starts at 1, but no level up to
+    /// 1e18 is verified ("no verified controller found"): why the central controller fails on
+    /// this plant is not known (`cargo test --release --lib -- --ignored zero_intersample`).
+    /// The relay's plants always have a positive bound.
     #[test]
     #[ignore = "known issue (reported): a zero intersample bound with an unstable open loop finds no controller"]
     fn zero_intersample_bound_with_an_unstable_open_loop() {
         let p = first_order(0.5, 1.0, 1.0, 0.0, 1.0, 1.0);
-        let s = ExactProblem::new(p.clone(), 1e-4).unwrap().optimal(1e-3, &|_| Ok(true)).unwrap();
+        let tol = 1e-3;
+        let s = ExactProblem::new(p.clone(), 1e-4).unwrap().optimal(tol, &|_| Ok(true)).unwrap();
         let n = crate::sampled_data::sampled_data_norm(&p, &s.controller, 1e-6, None).unwrap();
-        assert!(s.gamma > 0.0 && n.upper <= s.gamma * (1.0 + 1e-3), "{s:?}: {n:?}");
+        eprintln!("zero bound, unstable: gamma {} (refused {}), controller's norm {}, {} levels", s.gamma, s.gamma_infeasible, n.upper, s.iterations);
+        assert!(s.gamma_infeasible > 0.0 && s.gamma > s.gamma_infeasible && s.gamma <= s.gamma_infeasible * (1.0 + tol), "{s:?}");
+        assert!(n.upper <= s.gamma * (1.0 + tol), "{s:?}: {n:?}");
     }
 
     #[test]
