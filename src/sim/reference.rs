@@ -206,3 +206,28 @@ pub fn simulate_rk4_channel(
     }
     Ok((out, ys))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Pulse;
+
+    /// The documented requirements: the step grid must hold the v grid, the terminal bins and
+    /// every delay; each violation is refused by name, the same run on the grid accepted.
+    #[test]
+    fn grids_off_the_step_grid_are_refused() {
+        let p = RelayParams::preset(Pulse::Square);
+        let v = vec![[1.0, 0.0]; 4];
+        let run = |p: &RelayParams, per: usize, rx: usize, steps: usize| {
+            simulate_rk4(p, RefController::Forward, per, &v[..per * (4 / per)], &[], rx, steps).map(|_| ()).map_err(|e| e.to_string())
+        };
+        run(&p, 2, 4, 400).unwrap();
+        for (per, rx, steps) in [(2, 3, 400), (3, 4, 400), (4, 4, 402)] {
+            let e = run(&p, per, rx, steps).unwrap_err();
+            assert!(e.contains("steps_per_period"), "v grid {per}, bins {rx}, steps {steps}: {e}");
+        }
+        let off = RelayParams { l: 1.0 + 0.5 / 400.0, ..p.clone() };
+        assert!(run(&off, 2, 4, 400).unwrap_err().contains("`L`"));
+        run(&off, 2, 4, 800).unwrap();
+    }
+}
