@@ -46,11 +46,16 @@ fn channel_by_hand(n: usize) -> Vec<(M, f64)> {
     vec![(main, 1.0 + 0.5 * t / 100.0), (second, 2.5 + if t >= 80.0 { 0.25 } else { 0.0 })]
 }
 
+/// The channel of one period: (2x2 gain, delay in h) per path.
+type ChannelAt<'a> = &'a dyn Fn(usize) -> Vec<(M, f64)>;
+
 /// The loop u_d\[n\] = y(n h) (no canceller; stable at these gains) by classical RK4: P with
-/// step dt/2 from the held u_d, its output u stored on that grid; e(t) = v\[n\] + sum_k G_k(n)
-/// u(t - L_k(n)) read from the stored u; F (when dynamic) by RK4 with step dt on e. Returns
-/// the integral of u over each period.
-fn rk4(p: &RelayParams, v: &[[f64; 2]], steps: usize) -> Vec<[f64; 2]> {
+/// step dt/2 from the held u_d, its output u stored on that grid; e(t) = v(t) + sum_k G_k(n)
+/// u(t - L_k(n)) read from the stored u, with v(t) = start\[n\] + slope\[n\] (t - n h) (slope
+/// empty: held); F (when dynamic) by RK4 with step dt on e. Returns the integral of u over each
+/// of `rx` equal bins a period.
+fn rk4(p: &RelayParams, start: &[[f64; 2]], slope: &[[f64; 2]], steps: usize, rx: usize, channel: ChannelAt) -> Vec<[f64; 2]> {
+    assert_eq!(2 * steps % rx, 0, "bins on the RK4 grid");
     let half = 1.0 / (2 * steps) as f64;
     let (pa, pb, pc) = (&p.post.a, &p.post.b, &p.post.c);
     let (fa, fb, fc, fd) = (&p.anti_alias.a, &p.anti_alias.b, &p.anti_alias.c, &p.anti_alias.d);
@@ -68,16 +73,17 @@ fn rk4(p: &RelayParams, v: &[[f64; 2]], steps: usize) -> Vec<[f64; 2]> {
         hist[i]
     };
     let mut bins = vec![];
-    for (n, vn) in v.iter().enumerate() {
-        let ch = channel_by_hand(n);
+    for (n, vn) in start.iter().enumerate() {
+        let ch = channel(n);
+        let t0 = n as f64;
+        let sl = slope.get(n).copied().unwrap_or([0.0; 2]);
         let e_at = |hist: &[[f64; 2]], t: f64| -> M {
-            let mut e = col(vn);
+            let mut e = col(&[vn[0] + sl[0] * (t - t0), vn[1] + sl[1] * (t - t0)]);
             for (g, l) in &ch {
                 e += g * col(&u_at(hist, t - l));
             }
             e
         };
-        let t0 = n as f64;
         let y = if fa.nrows() == 0 { fd * e_at(&hist, t0) } else { fc * col(&xf) + fd * e_at(&hist, t0) };
         let ud = col(&vecof(&y));
         // P and int u: z = [x_P; int u]
@@ -88,13 +94,17 @@ fn rk4(p: &RelayParams, v: &[[f64; 2]], steps: usize) -> Vec<[f64; 2]> {
             d
         };
         let mut z: Vec<f64> = xp.iter().cloned().chain([0.0, 0.0]).collect();
-        for _ in 0..2 * steps {
+        let np = pa.nrows();
+        for i in 0..2 * steps {
             z = rk4_step(&z, half, &dz);
-            let u = vecof(&(pc * col(&z[..pa.nrows()])));
+            let u = vecof(&(pc * col(&z[..np])));
             hist.push([u[0], u[1]]);
+            if (i + 1) % (2 * steps / rx) == 0 {
+                bins.push([z[np], z[np + 1]]);
+                z[np..].fill(0.0);
+            }
         }
-        xp.copy_from_slice(&z[..pa.nrows()]);
-        bins.push([z[pa.nrows()], z[pa.nrows() + 1]]);
+        xp.copy_from_slice(&z[..np]);
         if fa.nrows() > 0 {
             let dt = 2.0 * half;
             for j in 0..steps {
@@ -138,7 +148,7 @@ fn deviation(dynamic_f: bool) -> f64 {
     let p = relay(dynamic_f);
     let mut rng = sdrelay::ofdm::Rng::new(3, 0);
     let v: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
-    let (a, b) = (exact(&p, &v), rk4(&p, &v, 1000));
+    let (a, b) = (exact(&p, &v), rk4(&p, &v, &[], 1000, 1, &channel_by_hand));
     let scale = b.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
     assert!(scale > 0.5, "the loop carries signal ({scale})");
     a.iter().flatten().zip(b.iter().flatten()).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
@@ -157,6 +167,147 @@ fn exact_matches_rk4_with_drifting_gains_phases_and_delays_dynamic_f() {
     // the gains enter F's dynamics: the step matrices are rebuilt every period; measured 4.7e-14
     let d = deviation(true);
     assert!(d < 2e-13, "exact vs RK4 relative deviation {d:.3e}");
+}
+
+/// Appended to SPEC: a third path (a2(t) 0.1 at -20 deg, L = 0.75 h): three copies of P.
+const SPEC3: &str = ",path:0.1:0.75:-20";
+
+fn channel_with_third_path(n: usize) -> Vec<(M, f64)> {
+    let a2 = 1.0 + 0.2 * (2.0 * PI * n as f64 / 50.0).sin();
+    let (s, c) = (-20f64).to_radians().sin_cos();
+    let mut ch = channel_by_hand(n);
+    ch.push((la::scale(a2 * 0.1, &la::from_rows(&[vec![c, s], vec![-s, c]])), 0.75));
+    ch
+}
+
+/// v held over each period.
+fn held(v: &[[f64; 2]]) -> Waveform<'_> {
+    Waveform { per_period: 1, start: v, slope: &[] }
+}
+
+fn max_abs_diff(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().flatten().zip(b.iter().flatten()).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+}
+
+fn scale_of(b: &[[f64; 2]]) -> f64 {
+    let scale = b.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(scale > 0.1, "the loop carries signal ({scale})");
+    scale
+}
+
+#[test]
+fn first_order_hold_v_three_paths_and_two_bins_match_rk4() {
+    // v linear within each period (a jump at n h), through a dynamic F, so that v between the
+    // instants reaches the loop; three paths (three delayed copies of P, cuts at the delay
+    // phases 0.5 and 0.75 h and the moving one); two terminal bins a period
+    let p = relay(true);
+    let mut rng = sdrelay::ofdm::Rng::new(7, 0);
+    let start: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let slope: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let scenario: Scenario = (SPEC.to_string() + SPEC3).parse().unwrap();
+    let mut sim = LoopSim::with_scenario(&p, &Canceller::Forward, Grids { v_per_period: 1, rx_per_period: 2 }, &scenario, 200).unwrap();
+    let mut got = vec![];
+    sim.run(&Waveform { per_period: 1, start: &start, slope: &slope }, &mut got).unwrap();
+    let want = rk4(&p, &start, &slope, 1000, 2, &channel_with_third_path);
+    let d = max_abs_diff(&got, &want) / scale_of(&want);
+    eprintln!("first-order hold, 3 paths, 2 bins: {d:.3e}");
+    assert!(d < 2e-13, "exact vs RK4 relative deviation {d:.3e}");
+}
+
+#[test]
+fn a_restored_state_carries_the_history_of_p() {
+    // a run stopped after 100 periods, its state put into a sim that ran on another v, then
+    // continued: the delays move every period (L ramp), so the copies of P restart from the
+    // history of P's state, which the restored state must carry
+    let p = relay(false);
+    let mut rng = sdrelay::ofdm::Rng::new(3, 0);
+    let v: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let mut rng = sdrelay::ofdm::Rng::new(11, 0);
+    let other: Vec<[f64; 2]> = (0..100).map(|_| [rng.normal(), rng.normal()]).collect();
+    let scenario: Scenario = SPEC.parse().unwrap();
+    let g = Grids { v_per_period: 1, rx_per_period: 1 };
+    let (mut a, mut b) = (
+        LoopSim::with_scenario(&p, &Canceller::Forward, g, &scenario, 200).unwrap(),
+        LoopSim::with_scenario(&p, &Canceller::Forward, g, &scenario, 200).unwrap(),
+    );
+    let mut sink = vec![];
+    a.run(&held(&v[..100]), &mut sink).unwrap();
+    b.run(&held(&other), &mut sink).unwrap();
+    b.set_state(&a.state());
+    let mut got = vec![];
+    b.run(&held(&v[100..]), &mut got).unwrap();
+    let want = rk4(&p, &v, &[], 1000, 1, &channel_by_hand);
+    let d = max_abs_diff(&got, &want[100..]) / scale_of(&want[100..]);
+    eprintln!("restored state: {d:.3e}");
+    assert!(d < 1e-13, "exact (restored) vs RK4 relative deviation {d:.3e}");
+}
+
+#[test]
+fn a_delay_that_reaches_zero_within_the_run_is_accepted() {
+    // L = 1 - t / 100 h reaches 0 at t = 100 h: allowed for a run of 100 periods (the delay at
+    // the last instant is 0.01 h), refused for 101; the accepted run against RK4
+    let p = relay(false);
+    let sc: Scenario = "L:ramp:-1:100".parse().unwrap();
+    let g = Grids { v_per_period: 1, rx_per_period: 1 };
+    let e = LoopSim::with_scenario(&p, &Canceller::Forward, g, &sc, 101).err().expect("refused").to_string();
+    assert!(e.contains("makes a delay negative"), "{e}");
+    let mut sim = LoopSim::with_scenario(&p, &Canceller::Forward, g, &sc, 100).expect("a delay down to 0 is allowed");
+    let mut rng = sdrelay::ofdm::Rng::new(5, 0);
+    let v: Vec<[f64; 2]> = (0..100).map(|_| [rng.normal(), rng.normal()]).collect();
+    let mut got = vec![];
+    sim.run(&Waveform { per_period: 1, start: &v, slope: &[] }, &mut got).unwrap();
+    let (s, c) = 30f64.to_radians().sin_cos();
+    let main = la::scale(0.4, &la::from_rows(&[vec![c, s], vec![-s, c]]));
+    let want = rk4(&p, &v, &[], 1000, 1, &|n| vec![(main.clone(), 1.0 - n as f64 / 100.0)]);
+    let d = max_abs_diff(&got, &want) / scale_of(&want);
+    eprintln!("delay down to 0.01 h: {d:.3e}");
+    assert!(d < 1e-13, "exact vs RK4 relative deviation {d:.3e}");
+}
+
+/// P = (s I + k I)^-1 B plus D: Phi(t) = e^{-k t} I, C Gam(t) = (1 - e^{-k t}) / k C B.
+fn first_order_p(k: f64) -> (RelayParams, [[f64; 2]; 2], [[f64; 2]; 2]) {
+    let (b, c, d) = (
+        la::from_rows(&[vec![1.0, 0.5], vec![-0.3, 2.0]]),
+        la::from_rows(&[vec![0.7, -0.2], vec![0.4, 1.1]]),
+        la::from_rows(&[vec![0.25, -0.1], vec![0.05, 0.3]]),
+    );
+    let cb = &c * &b;
+    let cb = [[cb[(0, 0)], cb[(0, 1)]], [cb[(1, 0)], cb[(1, 1)]]];
+    let dm = [[d[(0, 0)], d[(0, 1)]], [d[(1, 0)], d[(1, 1)]]];
+    let mut p = RelayParams::preset(Pulse::Square);
+    p.post = Ss::new(la::scale(-k, &la::eye(2)), b, c, d, "P").unwrap();
+    (p, cb, dm)
+}
+
+#[test]
+fn path_response_is_the_closed_form_of_a_first_order_p() {
+    // k h = 3: the taps decay by e^-3 a period, so the tail cut below 1e-15 of the peak
+    // keeps m = 0..11 (e^-33 = 4.7e-15 above the cut, e^-36 = 2.3e-16 below it)
+    let k = 3.0;
+    let (p, cb, d) = first_order_p(k);
+    let sim = sdrelay::sim::plant::PlantSim::new(&p, Grids { v_per_period: 1, rx_per_period: 1 }).unwrap();
+    let kept = (15.0 * 10f64.ln() / k).ceil() as usize;
+    assert_eq!(kept, 12);
+    let scaled = |s: f64, add: &[[f64; 2]; 2]| -> [[f64; 2]; 2] {
+        [[s * cb[0][0] + add[0][0], s * cb[0][1] + add[0][1]], [s * cb[1][0] + add[1][0], s * cb[1][1] + add[1][1]]]
+    };
+    let zero = [[0.0; 2]; 2];
+    let gam = |t: f64| (1.0 - (-k * t).exp()) / k;
+    // L = 2 h: D_P at lag 2, then C Phi(h)^m Gam(h) at lag 3 + m
+    let mut want: Vec<(usize, [[f64; 2]; 2])> = vec![(2, d)];
+    want.extend((0..kept).map(|m| (3 + m, scaled((-k * m as f64).exp() * gam(1.0), &zero))));
+    // L = 1.3 h: C Gam(0.7 h) + D_P at lag 2, then C Phi(0.7 h + m h) Gam(h) at lag 3 + m
+    let mut want_frac: Vec<(usize, [[f64; 2]; 2])> = vec![(2, scaled(gam(0.7), &d))];
+    want_frac.extend((0..kept).map(|m| (3 + m, scaled((-k * (0.7 + m as f64)).exp() * gam(1.0), &zero))));
+    for (l, want) in [(2.0, want), (1.3, want_frac)] {
+        let got = sim.path_response(l).unwrap();
+        assert_eq!(got.iter().map(|t| t.0).collect::<Vec<_>>(), want.iter().map(|t| t.0).collect::<Vec<_>>(), "lags at L = {l}");
+        let err =
+            got.iter().zip(&want).flat_map(|(g, w)| g.1.iter().flatten().zip(w.1.iter().flatten()).map(|(a, b)| (a - b).abs())).fold(0.0, f64::max);
+        eprintln!("L = {l}: {err:.2e}");
+        assert!(err < 1e-15, "L = {l}: deviation {err:.2e}");
+    }
 }
 
 #[test]
@@ -236,6 +387,50 @@ fn specs_parse() {
     assert!("none".parse::<Scenario>().unwrap().is_static());
     assert!(!"standard,r@2:step:0.5:1e5".parse::<Scenario>().unwrap().is_static());
     assert!("delay@1:sin:0.1:100".parse::<Scenario>().unwrap().moves_delays());
+}
+
+#[test]
+fn every_shape_of_every_quantity_is_its_formula() {
+    // relative gains multiply, phases (deg) and delays add; each shape against its definition
+    let p = relay(false);
+    let spec = "a2:ramp:0.1:10,r:sin:0.2:8,phase:sin:45:16,phase:step:10:5,L:step:0.5:7,\
+                path:0.3:2.5:40,r@2:step:-0.5:6,phase@2:ramp:30:10,L@2:sin:0.25:12";
+    let sc: Scenario = spec.parse().unwrap();
+    assert!(sc.moves_delays());
+    let ch = sc.bind(&p).unwrap();
+    let mut now = vec![sdrelay::sim::scenario::PathNow { gain: [[0.0; 2]; 2], delay: 0.0 }; 2];
+    for t in [0.0, 3.0, 4.9, 5.0, 6.5, 7.0, 11.25] {
+        ch.at(t, &mut now);
+        let a2 = 1.0 + 0.1 * t / 10.0;
+        let step = |at: f64, size: f64| if t >= at { size } else { 0.0 };
+        let main =
+            (0.4 * (1.0 + 0.2 * (2.0 * PI * t / 8.0).sin()), 30.0 + 45.0 * (2.0 * PI * t / 16.0).sin() + step(5.0, 10.0), 1.0 + step(7.0, 0.5));
+        let second = (0.3 * (1.0 + step(6.0, -0.5)), 40.0 + 30.0 * t / 10.0, 2.5 + 0.25 * (2.0 * PI * t / 12.0).sin());
+        for (k, (r, deg, l)) in [main, second].into_iter().enumerate() {
+            let (s, c) = f64::to_radians(deg).sin_cos();
+            let m = a2 * r;
+            let want = [[m * c, m * s], [-m * s, m * c]];
+            for (got, want) in now[k].gain.iter().flatten().zip(want.iter().flatten()) {
+                assert!((got - want).abs() < 1e-15, "t {t} path {}: {got} vs {want}", k + 1);
+            }
+            assert!((now[k].delay - l).abs() < 1e-15, "t {t} path {}: delay {} vs {l}", k + 1, now[k].delay);
+        }
+    }
+    // the delay bounds over [0, 10] h: 1 (path 1 before its step) to 2.75 (path 2's sine)
+    assert_eq!((ch.min_delay(10.0), ch.max_delay(10.0)), (1.0, 2.75));
+    assert_eq!(ch.max_delay(6.0), 2.75);
+    // only delay items move delays (they make the simulation keep P's history)
+    assert!(!"a2:sin:0.1:100,r:ramp:0.1:5,phase@2:step:3:4,path:0.1:2".parse::<Scenario>().unwrap().moves_delays());
+}
+
+#[test]
+fn a_path_needs_a_gain_and_a_delay_of_at_least_zero() {
+    for spec in ["path:-0.1:1", "path:0.1:-1", "path:-1:-1"] {
+        let e = spec.parse::<Scenario>().unwrap_err().to_string();
+        assert!(e.contains(&format!("item `{spec}`: R and L must be >= 0")), "{spec}: {e}");
+    }
+    let s: Scenario = "path:0:0".parse().unwrap();
+    assert_eq!(s.extra_paths, vec![LoopPath::new(0.0, 0.0)]);
 }
 
 #[test]
