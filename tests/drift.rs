@@ -211,6 +211,7 @@ fn first_order_hold_v_three_paths_and_two_bins_match_rk4() {
     sim.run(&Waveform { per_period: 1, start: &start, slope: &slope }, &mut got).unwrap();
     let want = rk4(&p, &start, &slope, 1000, 2, &channel_with_third_path);
     let d = max_abs_diff(&got, &want) / scale_of(&want);
+    // measured 5.6e-14
     eprintln!("first-order hold, 3 paths, 2 bins: {d:.3e}");
     assert!(d < 2e-13, "exact vs RK4 relative deviation {d:.3e}");
 }
@@ -239,6 +240,7 @@ fn a_restored_state_carries_the_history_of_p() {
     b.run(&held(&v[100..]), &mut got).unwrap();
     let want = rk4(&p, &v, &[], 1000, 1, &channel_by_hand);
     let d = max_abs_diff(&got, &want[100..]) / scale_of(&want[100..]);
+    // measured 1.7e-14
     eprintln!("restored state: {d:.3e}");
     assert!(d < 1e-13, "exact (restored) vs RK4 relative deviation {d:.3e}");
 }
@@ -261,6 +263,7 @@ fn a_delay_that_reaches_zero_within_the_run_is_accepted() {
     let main = la::scale(0.4, &la::from_rows(&[vec![c, s], vec![-s, c]]));
     let want = rk4(&p, &v, &[], 1000, 1, &|n| vec![(main.clone(), 1.0 - n as f64 / 100.0)]);
     let d = max_abs_diff(&got, &want) / scale_of(&want);
+    // measured 1.5e-14
     eprintln!("delay down to 0.01 h: {d:.3e}");
     assert!(d < 1e-13, "exact vs RK4 relative deviation {d:.3e}");
 }
@@ -305,8 +308,9 @@ fn path_response_is_the_closed_form_of_a_first_order_p() {
         assert_eq!(got.iter().map(|t| t.0).collect::<Vec<_>>(), want.iter().map(|t| t.0).collect::<Vec<_>>(), "lags at L = {l}");
         let err =
             got.iter().zip(&want).flat_map(|(g, w)| g.1.iter().flatten().zip(w.1.iter().flatten()).map(|(a, b)| (a - b).abs())).fold(0.0, f64::max);
+        // measured 1.1e-16 (L = 2 h) and 1.4e-17 (L = 1.3 h), taps up to 0.7
         eprintln!("L = {l}: {err:.2e}");
-        assert!(err < 1e-15, "L = {l}: deviation {err:.2e}");
+        assert!(err < 5e-16, "L = {l}: deviation {err:.2e}");
     }
 }
 
