@@ -303,11 +303,6 @@ impl Channel {
         self.paths.is_empty()
     }
 
-    /// The delays at t = 0.
-    pub fn delays0(&self) -> Vec<f64> {
-        self.paths.iter().map(|p| p.l).collect()
-    }
-
     /// Every path at time t (in h): writes `out` (one entry a path).
     pub fn at(&self, t: f64, out: &mut [PathNow]) {
         let mut g = self.a1a2;
