@@ -144,10 +144,15 @@ fn exact(p: &RelayParams, v: &[[f64; 2]]) -> Vec<[f64; 2]> {
     out
 }
 
+/// n pseudo-random pairs (standard normal) from stream `seed`.
+fn noise(seed: u64, n: usize) -> Vec<[f64; 2]> {
+    let mut rng = sdrelay::ofdm::Rng::new(seed, 0);
+    (0..n).map(|_| [rng.normal(), rng.normal()]).collect()
+}
+
 fn deviation(dynamic_f: bool) -> f64 {
     let p = relay(dynamic_f);
-    let mut rng = sdrelay::ofdm::Rng::new(3, 0);
-    let v: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let v = noise(3, 200);
     let (a, b) = (exact(&p, &v), rk4(&p, &v, &[], 1000, 1, &channel_by_hand));
     let scale = b.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
     assert!(scale > 0.5, "the loop carries signal ({scale})");
@@ -202,14 +207,13 @@ fn first_order_hold_v_three_paths_and_two_bins_match_rk4() {
     // instants reaches the loop; three paths (three delayed copies of P, cuts at the delay
     // phases 0.5 and 0.75 h and the moving one); two terminal bins a period
     let p = relay(true);
-    let mut rng = sdrelay::ofdm::Rng::new(7, 0);
-    let start: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
-    let slope: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let draws = noise(7, 400);
+    let (start, slope) = draws.split_at(200);
     let scenario: Scenario = (SPEC.to_string() + SPEC3).parse().unwrap();
     let mut sim = LoopSim::with_scenario(&p, &Canceller::Forward, Grids { v_per_period: 1, rx_per_period: 2 }, &scenario, 200).unwrap();
     let mut got = vec![];
-    sim.run(&Waveform { per_period: 1, start: &start, slope: &slope }, &mut got).unwrap();
-    let want = rk4(&p, &start, &slope, 1000, 2, &channel_with_third_path);
+    sim.run(&Waveform { per_period: 1, start, slope }, &mut got).unwrap();
+    let want = rk4(&p, start, slope, 1000, 2, &channel_with_third_path);
     let d = max_abs_diff(&got, &want) / scale_of(&want);
     // measured 5.6e-14
     eprintln!("first-order hold, 3 paths, 2 bins: {d:.3e}");
@@ -222,10 +226,8 @@ fn a_restored_state_carries_the_history_of_p() {
     // continued: the delays move every period (L ramp), so the copies of P restart from the
     // history of P's state, which the restored state must carry
     let p = relay(false);
-    let mut rng = sdrelay::ofdm::Rng::new(3, 0);
-    let v: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
-    let mut rng = sdrelay::ofdm::Rng::new(11, 0);
-    let other: Vec<[f64; 2]> = (0..100).map(|_| [rng.normal(), rng.normal()]).collect();
+    let v = noise(3, 200);
+    let other = noise(11, 100);
     let scenario: Scenario = SPEC.parse().unwrap();
     let g = Grids { v_per_period: 1, rx_per_period: 1 };
     let (mut a, mut b) = (
@@ -255,8 +257,7 @@ fn a_delay_that_reaches_zero_within_the_run_is_accepted() {
     let e = LoopSim::with_scenario(&p, &Canceller::Forward, g, &sc, 101).err().expect("refused").to_string();
     assert!(e.contains("makes a delay negative"), "{e}");
     let mut sim = LoopSim::with_scenario(&p, &Canceller::Forward, g, &sc, 100).expect("a delay down to 0 is allowed");
-    let mut rng = sdrelay::ofdm::Rng::new(5, 0);
-    let v: Vec<[f64; 2]> = (0..100).map(|_| [rng.normal(), rng.normal()]).collect();
+    let v = noise(5, 100);
     let mut got = vec![];
     sim.run(&Waveform { per_period: 1, start: &v, slope: &[] }, &mut got).unwrap();
     let (s, c) = 30f64.to_radians().sin_cos();
@@ -319,8 +320,7 @@ fn rk4_reference_sees_the_delay_changes() {
     // the same RK4 with the delays held at their t = 0 values differs clearly: the test above
     // checks the delay handling, not only the gains
     let p = relay(false);
-    let mut rng = sdrelay::ofdm::Rng::new(3, 0);
-    let v: Vec<[f64; 2]> = (0..200).map(|_| [rng.normal(), rng.normal()]).collect();
+    let v = noise(3, 200);
     let moved = exact(&p, &v);
     let scenario: Scenario = SPEC.replace(",L@2:step:0.25:80,L:ramp:0.5:100", "").parse().unwrap();
     let mut sim = LoopSim::with_scenario(&p, &Canceller::Forward, Grids { v_per_period: 1, rx_per_period: 1 }, &scenario, 200).unwrap();
@@ -336,8 +336,7 @@ fn a_static_path_item_equals_the_path_in_the_relay() {
     let p = relay(false);
     let mut with_path = p.clone();
     with_path.set_paths(&[LoopPath { r: 0.4, l: 1.0, phase_deg: Some(30.0) }, LoopPath { r: 0.3, l: 2.5, phase_deg: Some(40.0) }]).unwrap();
-    let mut rng = sdrelay::ofdm::Rng::new(5, 0);
-    let v: Vec<[f64; 2]> = (0..100).map(|_| [rng.normal(), rng.normal()]).collect();
+    let v = noise(5, 100);
     let g = Grids { v_per_period: 1, rx_per_period: 2 };
     let sc: Scenario = "path:0.3:2.5:40".parse().unwrap();
     let (mut a, mut b) = (vec![], vec![]);
