@@ -390,6 +390,9 @@ fn specs_parse() {
     assert!("none".parse::<Scenario>().unwrap().is_static());
     assert!(!"standard,r@2:step:0.5:1e5".parse::<Scenario>().unwrap().is_static());
     assert!("delay@1:sin:0.1:100".parse::<Scenario>().unwrap().moves_delays());
+    // a scenario shows as its spec (trimmed; the static channel as `none`), what the BER results record as "drift"
+    assert_eq!(Scenario::none().to_string(), "none");
+    assert_eq!(" a2:sin:0.1:5 , path:0.1:2 ".parse::<Scenario>().unwrap().to_string(), "a2:sin:0.1:5 , path:0.1:2");
 }
 
 #[test]
