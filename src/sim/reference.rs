@@ -217,7 +217,7 @@ mod tests {
     #[test]
     fn grids_off_the_step_grid_are_refused() {
         let p = RelayParams::preset(Pulse::Square);
-        let v = vec![[1.0, 0.0]; 4];
+        let v = [[1.0, 0.0]; 4];
         let run = |p: &RelayParams, per: usize, rx: usize, steps: usize| {
             simulate_rk4(p, RefController::Forward, per, &v[..per * (4 / per)], &[], rx, steps).map(|_| ()).map_err(|e| e.to_string())
         };
