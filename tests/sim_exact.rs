@@ -58,6 +58,17 @@ fn exact_matches_rk4_with_dynamic_f_fractional_delay_and_rotation() {
     assert!(e < 3e-11, "relative deviation from RK4 {e:.2e}");
 }
 
+/// A static post filter (P = 0.9 I: no P states, the loop-back through P's feedthrough) behind
+/// the dynamic F of `hard_params`: the simulators' state layouts without P states.
+#[test]
+fn exact_matches_rk4_with_a_static_post_filter() {
+    let p = RelayParams { post: Ss::gain(la::scale(0.9, &la::eye(2))), ..hard_params() };
+    let e = run_both(&p, 4, 12, true);
+    eprintln!("static P: deviation {e:.2e}");
+    // measured 1.6e-12
+    assert!(e < 1e-11, "relative deviation from RK4 {e:.2e}");
+}
+
 #[test]
 fn exact_matches_rk4_on_paper_plant() {
     let p = RelayParams::preset(Pulse::Square);
