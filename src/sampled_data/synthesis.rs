@@ -282,8 +282,13 @@ mod tests {
     /// must stabilise, so the optimum is positive and finite, and the bound gives no scale for
     /// the first level. It used to start at 1e-300, where 1/gamma^2 overflows ("matrix
     /// exponential of a matrix with non-finite entries"); it now starts at 1, but no level up to
-    /// 1e18 is verified ("no verified controller found"): why the central controller fails on
-    /// this plant is not known (`cargo test --release --lib -- --ignored zero_intersample`).
+    /// 1e18 is verified ("no verified controller found"). The cause is the DARE solver: the
+    /// equivalent plant has C1 = 0, so the full-information DARE has H = 0, and the doubling
+    /// keeps H_k = 0 while A_k grows (the unstable mode is unobservable from H) until I + G H
+    /// is singular, though the stabilizing solution exists (scalar case a = 1.6487, g = 1.254:
+    /// x = (a^2 - 1)/g = 1.370; with h = 1e-12 instead of 0 the solver finds it in 7 steps).
+    /// A fix: when the doubling fails, double on H + delta I and let the Newton refinement on
+    /// the original equation repair it (`cargo test --release --lib -- --ignored zero_intersample`).
     /// The relay's plants always have a positive bound.
     #[test]
     #[ignore = "known issue (reported): a zero intersample bound with an unstable open loop finds no controller"]
