@@ -17,6 +17,12 @@
 //! eigenvalues on or near the unit circle: no stabilizing solution), no convergence in
 //! `MAX_DOUBLING` steps, a result that does not stabilize ((I + G X)^{-1} A has spectral radius
 //! >= 1), or a relative residual above `RESIDUAL_TOL`.
+//!
+//! Assumption beyond the existence of the stabilizing solution: no mode of A outside the unit
+//! circle is unobservable from H. Otherwise the doubling cannot find the solution even when it
+//! exists. H = 0 with an unstable A is the plain case: H_k stays 0 while A_k grows until
+//! I + G_k H_k is singular. The exact synthesis meets this for a plant with C1 = 0 (the ignored
+//! test `zero_intersample_bound_with_an_unstable_open_loop` in sampled_data/synthesis.rs).
 
 use crate::error::{Error, Result};
 use crate::linalg::{self as la, M};
