@@ -317,6 +317,27 @@ pub fn c2d_zoh(a: &M, b: &M, tau: f64) -> Result<(M, M)> {
     Ok((block(&e, 0, 0, n, n), block(&e, 0, n, n, m)))
 }
 
+/// The crate's matrices copied to and from nalgebra, for tests that check a routine against a
+/// second library's linear algebra; and a matrix written as row slices.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::M;
+
+    pub(crate) type Na = nalgebra::DMatrix<f64>;
+
+    pub(crate) fn na(m: &M) -> Na {
+        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+    }
+
+    pub(crate) fn from_na(n: &Na) -> M {
+        M::from_fn(n.nrows(), n.ncols(), |i, j| n[(i, j)])
+    }
+
+    pub(crate) fn rows(r: &[&[f64]]) -> M {
+        super::from_rows(&r.iter().map(|x| x.to_vec()).collect::<Vec<_>>())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

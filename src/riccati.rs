@@ -149,6 +149,7 @@ pub fn stein(t: &M, f: &M) -> Result<M> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linalg::testing::{from_na, na, Na};
 
     /// Scalar DARE x = a^2 x/(1 + g x) + h has the closed form root of g x^2 + (1 - a^2 - g h) x - h = 0.
     #[test]
@@ -193,12 +194,6 @@ mod tests {
         assert!(r.is_err());
     }
 
-    type Na = nalgebra::DMatrix<f64>;
-
-    fn na(m: &M) -> Na {
-        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
-    }
-
     /// A 3-state, 2-input LQ problem with a cross term S, in the DARE's original form.
     fn lq_problem() -> (Na, Na, Na, Na, Na) {
         let a = Na::from_row_slice(3, 3, &[1.1, 0.4, 0.0, -0.2, 0.7, 0.5, 0.3, 0.0, 0.9]);
@@ -234,9 +229,9 @@ mod tests {
     fn dare_with_cross_term_matches_value_iteration() {
         let (a, b, q, r, s) = lq_problem();
         let rinv = r.clone().try_inverse().unwrap();
-        let to_m = |n: &Na| M::from_fn(n.nrows(), n.ncols(), |i, j| n[(i, j)]);
         let sol =
-            dare(&to_m(&(&a - &b * &rinv * s.transpose())), &to_m(&(&b * &rinv * b.transpose())), &to_m(&(&q - &s * &rinv * s.transpose()))).unwrap();
+            dare(&from_na(&(&a - &b * &rinv * s.transpose())), &from_na(&(&b * &rinv * b.transpose())), &from_na(&(&q - &s * &rinv * s.transpose())))
+                .unwrap();
         let x_ref = value_iteration(&a, &b, &q, &r, &s);
         let err = (na(&sol.x) - &x_ref).norm() / x_ref.norm();
         eprintln!("DARE with cross term: X relative error {err:.1e}");
@@ -273,9 +268,8 @@ mod tests {
         let b = Na::from_element(n, 1, 1.0);
         let r = Na::from_element(1, 1, 1e6);
         let q = Na::identity(n, n);
-        let to_m = |m: &Na| M::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)]);
         let g = &b * b.transpose() * 1e-6;
-        let sol = dare(&to_m(&a), &to_m(&g), &to_m(&q)).unwrap();
+        let sol = dare(&from_na(&a), &from_na(&g), &from_na(&q)).unwrap();
         let x = na(&sol.x);
         let t = (Na::identity(n, n) + &g * &x).lu().solve(&a).unwrap();
         let f = a.transpose() * &x * &t + &q - &x;

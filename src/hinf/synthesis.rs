@@ -194,14 +194,10 @@ pub fn central_controller(plant: &GenPlant, fi: &FullInfoProblem, gamma: f64) ->
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::linalg::testing::{na, Na};
     use nalgebra::{Complex, DMatrix};
 
-    type Na = DMatrix<f64>;
     type Nc = DMatrix<Complex<f64>>;
-
-    fn na(m: &M) -> Na {
-        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
-    }
 
     /// [A, B1, B2, C1, D11, D12, C2, D21, D22], each by rows.
     fn plant(blocks: [&[&[f64]]; 9]) -> GenPlant {

@@ -361,6 +361,7 @@ impl SampledDataPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linalg::testing::{na, rows as m, Na};
 
     fn scalar(x: f64) -> M {
         la::from_rows(&[vec![x]])
@@ -395,18 +396,11 @@ mod tests {
         }
     }
 
-    type Na = nalgebra::DMatrix<f64>;
-
-    fn na(m: &M) -> Na {
-        Na::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
-    }
-
     fn rel_dev(got: &M, want: &Na) -> f64 {
         (&na(got) - want).abs().max() / want.abs().max()
     }
 
     fn two_state_plant(h: f64) -> SampledDataPlant {
-        let m = |rows: &[&[f64]]| la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
         SampledDataPlant::new(
             h,
             m(&[&[-1.0, 0.5], &[-0.3, -2.0]]),

@@ -223,10 +223,7 @@ impl ExactProblem {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn m(rows: &[&[f64]]) -> M {
-        la::from_rows(&rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>())
-    }
+    use crate::linalg::testing::rows as m;
 
     /// dx = s x + b1 w + b2 u, z = [c1 x; d u], y = c2 x (first order, h = 1).
     fn first_order(s: f64, b1: f64, b2: f64, c1: f64, d: f64, c2: f64) -> SampledDataPlant {
