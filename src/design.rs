@@ -325,9 +325,7 @@ pub(crate) type Augment<'a> = &'a dyn Fn(&GenPlant, &Dss) -> GenPlant;
 pub(crate) fn design_core(params: &RelayParams, opts: &DesignOptions, pulse: Option<Pulse>, augment: Option<Augment>) -> Result<Design> {
     let t0 = Instant::now();
     let lifted = lift(params, opts.n, opts.m)?;
-    let youla_lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, opts.m)?;
-    // without loop-back the delayed P copy and the u_d delay line feed nothing: drop them
-    let youla_plant = regularized(&youla_lifted.plant.restrict(&youla_lifted.states_without_loop_back()), opts.eps);
+    let youla_plant = regularized(&loop_back_free_plant(params, opts.n, opts.m)?, opts.eps);
     let g22 = loop_back_model(&lifted);
     let mut true_plant = regularized(&lifted.plant, opts.eps);
     let mut youla_plant = youla_plant;
@@ -456,8 +454,7 @@ fn design_exact(params: &RelayParams, opts: &DesignOptions, pulse: Option<Pulse>
     let t2 = Instant::now();
     let controller = feedback_through(&g22, &s.controller, -1.0)?;
     let true_loop = true_loop_of(&s.controller)?.ok_or_else(|| Error::numerical("the delivered canceller does not stabilise the true loop"))?;
-    let youla_lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, 0)?;
-    let youla_loop = regularized(&youla_lifted.plant.restrict(&youla_lifted.states_without_loop_back()), opts.eps).close_loop(&s.controller)?;
+    let youla_loop = regularized(&loop_back_free_plant(params, opts.n, 0)?, opts.eps).close_loop(&s.controller)?;
     let spectral_radius = true_loop.spectral_radius()?;
     let realization_deviation = response_deviation(&true_loop, &youla_loop, 5)?;
     let t_verify = t2.elapsed();
@@ -486,9 +483,17 @@ fn design_exact(params: &RelayParams, opts: &DesignOptions, pulse: Option<Pulse>
 /// estimate of the sampled-data L2-induced norm of the loop with Youla parameter `q`,
 /// converging as n grows (independent of the loop-back, which K cancels exactly).
 pub fn lifted_norm(params: &RelayParams, q: &Dss, n: usize, m: usize) -> Result<f64> {
-    let lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, m)?;
-    let cl = lifted.plant.restrict(&lifted.states_without_loop_back()).close_loop(q)?;
+    let cl = loop_back_free_plant(params, n, m)?.close_loop(q)?;
     Ok(hinf_norm(&cl, 0)?.upper)
+}
+
+/// The lifted plant without its loop-back, the Youla plant of the design (not regularised):
+/// lifted at a2 = 0 (with a static post filter and L < h the loop-back also reaches kept
+/// states), then without the states that only carry the loop-back (the delayed copies of P and
+/// the u_d delay line, which then feed nothing).
+pub(crate) fn loop_back_free_plant(params: &RelayParams, n: usize, m: usize) -> Result<GenPlant> {
+    let lifted = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, m)?;
+    Ok(lifted.plant.restrict(&lifted.states_without_loop_back()))
 }
 
 /// The design as written to JSON (and read back by the simulation and the FMUs).
@@ -650,13 +655,6 @@ mod tests {
         }
     }
 
-    /// The relay's lifted plant without its loop-back: lifted at a2 = 0, then the states that
-    /// carry only the loop-back dropped.
-    fn loop_back_free_plant(params: &RelayParams, n: usize) -> GenPlant {
-        let youla = lift(&RelayParams { a2: 0.0, ..params.clone() }, n, 0).unwrap();
-        youla.plant.restrict(&youla.states_without_loop_back())
-    }
-
     /// The optimal level of `r` by a plain bisection (to 1e-7) of the central controller's
     /// feasibility, from [0, 1] doubled until feasible.
     fn plain_bisection(r: &GenPlant) -> f64 {
@@ -690,7 +688,7 @@ mod tests {
         let lag = Ss::from_tf_diag(&Tf::new(vec![1.0], vec![0.2, 1.0]), 2, "F").unwrap();
         let params = RelayParams { anti_alias: lag, post: Ss::gain(la::scale(0.9, &la::eye(2))), l: 0.5, ..RelayParams::preset(Pulse::Square) };
         let opts = DesignOptions { n: 2, tol: 1e-6, ..Default::default() };
-        let p0 = loop_back_free_plant(&params, opts.n);
+        let p0 = loop_back_free_plant(&params, opts.n, 0).unwrap();
         // the case is one where a2 reaches the kept states
         let full = lift(&params, opts.n, 0).unwrap();
         let kept = full.plant.restrict(&full.states_without_loop_back());
@@ -728,7 +726,7 @@ mod tests {
         let mut d = design_core(&params, &opts, None, None).unwrap();
         assert!(d.gamma_infeasible < d.gamma && d.gamma <= d.gamma_infeasible * (1.0 + opts.tol), "{} {}", d.gamma_infeasible, d.gamma);
 
-        let r = with_eps_channel(&loop_back_free_plant(&params, opts.n), opts.eps);
+        let r = with_eps_channel(&loop_back_free_plant(&params, opts.n, 0).unwrap(), opts.eps);
         let hi = plain_bisection(&r);
         assert!((d.gamma - hi).abs() <= 2e-6 * hi, "gamma {} vs plain bisection {hi}", d.gamma);
 

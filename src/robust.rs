@@ -20,10 +20,9 @@
 //! [`RobustInfo`]; the exact stable ranges (`experiments::stable_range`) verify it on the
 //! sampled-data loop.
 
-use crate::design::{design_core, regularized, Design, DesignOptions};
+use crate::design::{design_core, loop_back_free_plant, regularized, Design, DesignOptions};
 use crate::error::{Error, Result};
 use crate::hinf::hinf_norm;
-use crate::lifting::lift;
 use crate::linalg::{self as la};
 use crate::lti::{Dss, GenPlant};
 use crate::plant::{Pulse, RelayParams};
@@ -83,8 +82,7 @@ pub fn loop_gain(g22: &Dss, q: &Dss) -> Result<f64> {
 
 /// The regularised Youla plant (no loop-back) of the design problem.
 fn youla_plant(params: &RelayParams, opts: &DesignOptions) -> Result<GenPlant> {
-    let l = lift(&RelayParams { a2: 0.0, ..params.clone() }, opts.n, opts.m)?;
-    Ok(regularized(&l.plant.restrict(&l.states_without_loop_back()), opts.eps))
+    Ok(regularized(&loop_back_free_plant(params, opts.n, opts.m)?, opts.eps))
 }
 
 /// ||T_zw(Q)||_inf and the RMS gain w -> u (the H2 norm of T_zw - G11, by a 2048-point
